@@ -1,0 +1,3 @@
+from epc_hil.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,18 @@
+"""The errors a user sees as a one-line diagnosis instead of a traceback."""
+
+
+class EpcHilError(Exception):
+    """Base of every error the command line reports as ``epc-hil CMD: error: ...``."""
+
+
+class ConfigError(EpcHilError, ValueError):
+    """A file or value given by the user does not fit; the message names the file and key."""
+
+
+class PlantDomainError(EpcHilError, ArithmeticError):
+    """The plant left its physical domain: the message names the state, its value and the time."""
+
+    def __init__(self, state: str, value: float, t: float, why: str = ""):
+        self.state, self.value, self.t = state, value, t
+        detail = f": {why}" if why else ""
+        super().__init__(f"plant left its physical domain at t = {t:.6f} s: {state} = {value!r}{detail}")
