@@ -1,0 +1,32 @@
+"""What the period loop asks of a fault scenario.
+
+The loop calls the scenario once per period with the simulated time; the scenario acts only
+through the disturbance vector ``d``, the live parameters ``Stepper.p``, the sensor fault
+chain on the signal vector and the codec's per-message bus fault settings. With no scenario
+the loop runs the plant at its nominal disturbances.
+"""
+
+from typing import Protocol
+
+import numpy as np
+
+from epc_hil.solver.base import Stepper
+
+
+class ScenarioHook(Protocol):
+    fault_bits: int
+    """The active faults as the status frame's bit field."""
+
+    def start(self, stepper: Stepper, codec: object, d: np.ndarray) -> None:
+        """Set the starting conditions before the first period: ``stepper.reset``, ``d`` in place,
+        and keep ``stepper`` and ``codec`` to act on later."""
+
+    def step(self, t: float, d: np.ndarray) -> None:
+        """Apply what is due at simulated time ``t``: write ``d`` in place, ``stepper.p``,
+        the codec's bus fault settings."""
+
+    def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
+        """The signals as the sensors report them (the sensor fault chain)."""
+
+    def trigger(self, t: float, event: int) -> None:
+        """A scenario event requested by the test host's control frame."""
