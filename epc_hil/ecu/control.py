@@ -1,0 +1,89 @@
+"""Piston position tracking with the four on/off valves.
+
+The valves are switching valves: a duty cycle either pulls the armature in or it does not, so
+the controller chooses which valves are open, never a flow in between. It opens the load valves
+to move the piston out (more chamber pressure against the disc spring) and the exhaust valves to
+let it back; the small ones for fine moves, the big ones as well for fast moves; and all closed
+inside a dead band, where the piston's friction holds it. An open valve gets the full duty to
+pull in, then a lower hold duty (peak and hold) corrected for the sensed supply voltage.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from epc_hil.plant.state import VALVES
+
+SL, BL, SE, BE = (VALVES.index(v) for v in ("sl", "bl", "se", "be"))
+U_NOMINAL = 24.0  # V, eq. (81): the supply the hold duty is stated for
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Tuning of the position tracker, SI units."""
+
+    band_stop: float = 0.25e-3  # m: inside it, a moving piston gets all valves closed
+    band_start: float = 0.6e-3  # m: outside it, a held piston starts moving again
+    band_big: float = 2.5e-3  # m: beyond it, the big valve of the direction opens as well
+    t_lead: float = 0.015  # s: the error is taken at the position predicted this far ahead
+    tau_v: float = 0.01  # s: low-pass time constant of the velocity estimate
+    md_peak: float = 1.0  # duty that pulls an armature in
+    t_peak: float = 0.02  # s: how long the pull-in duty lasts after a valve opens
+    md_hold: float = 0.7  # duty that holds an armature open at U_NOMINAL
+
+    def __post_init__(self):
+        if not 0 < self.band_stop <= self.band_start < self.band_big:
+            raise ValueError("need 0 < band_stop <= band_start < band_big")
+        if not (0 < self.md_hold <= self.md_peak <= 1):
+            raise ValueError("need 0 < md_hold <= md_peak <= 1")
+        if self.t_lead < 0 or self.tau_v <= 0 or self.t_peak < 0:
+            raise ValueError("t_lead and t_peak must be >= 0, tau_v > 0")
+
+
+class PositionController:
+    """Chooses the open valves from the position error and drives them with peak-and-hold PWM."""
+
+    def __init__(self, params: ControlParams = ControlParams()):
+        self.params = params
+        self._x_prev: float | None = None
+        self._t_prev = 0.0
+        self.v_est = 0.0
+        self._moving = False
+        self._opened_at = np.full(len(VALVES), np.nan)  # when each open valve was opened
+
+    def observe(self, t: float, x_pst: float) -> None:
+        """Take a fresh position sample: it updates the velocity estimate."""
+        if self._x_prev is not None and t > self._t_prev:
+            dt = t - self._t_prev
+            v_raw = (x_pst - self._x_prev) / dt
+            self.v_est += min(1.0, dt / self.params.tau_v) * (v_raw - self.v_est)
+        self._x_prev, self._t_prev = x_pst, t
+
+    def valves_for(self, x_set: float, x_pst: float) -> np.ndarray:
+        """Which valves to open (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
+        p = self.params
+        error = x_set - (x_pst + self.v_est * p.t_lead)
+        band = p.band_stop if self._moving else p.band_start
+        open_ = np.zeros(len(VALVES), dtype=bool)
+        self._moving = abs(error) > band
+        if self._moving:
+            small, big = (SL, BL) if error > 0 else (SE, BE)  # IC1: one direction only
+            open_[small] = True
+            open_[big] = abs(error) > p.band_big
+        return open_
+
+    def duties(self, t: float, open_: np.ndarray, U_sup: float = U_NOMINAL) -> np.ndarray:
+        """Peak-and-hold duties for the valves in ``open_``; closed valves get 0."""
+        p = self.params
+        newly = open_ & np.isnan(self._opened_at)
+        self._opened_at[newly] = t
+        self._opened_at[~open_] = np.nan
+        md_hold = min(p.md_peak, p.md_hold * U_NOMINAL / max(U_sup, 1.0))
+        in_peak = (t - self._opened_at) < p.t_peak
+        return np.where(open_, np.where(in_peak, p.md_peak, md_hold), 0.0)
+
+    def release(self) -> np.ndarray:
+        """Close every valve and forget the motion state; returns the all-zero duties."""
+        self._opened_at[:] = np.nan
+        self._moving = False
+        return np.zeros(len(VALVES))

@@ -1,0 +1,89 @@
+"""The ECU's input monitoring, as a production controller does it.
+
+A fault is latched: once the ECU distrusts its inputs it de-energises every valve (the valves
+close, the chamber holds its air) and stays so until it is restarted, because an actuator that
+resumes by itself on a flickering sensor is worse than one that stops.
+"""
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class WatchParams:
+    """Limits of the input monitoring, SI units."""
+
+    t_timeout: float = 0.05  # s: longest gap between valid frames of a watched signal
+    n_protection: int = 3  # consecutive end-to-end failures of one message that make a fault
+    p_ch_min: float = 0.7e5  # Pa: below ambient's IC2 minimum (0.92e5) with margin
+    p_ch_max: float = 13.0e5  # Pa: above supply's IC2 maximum (12e5) with margin
+    p_over_sup: float = 0.5e5  # Pa: the chamber cannot exceed the sensed supply by more
+    x_pst_min: float = -1.0e-3  # m: the piston cannot be behind its rest stop
+    x_pst_max: float = 0.030  # m: nor beyond its full stroke
+
+    def __post_init__(self):
+        if self.t_timeout <= 0 or self.n_protection < 1:
+            raise ValueError("need t_timeout > 0 and n_protection >= 1")
+        if not (self.p_ch_min < self.p_ch_max and self.x_pst_min < self.x_pst_max):
+            raise ValueError("need p_ch_min < p_ch_max and x_pst_min < x_pst_max")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Why the ECU stopped: ``kind`` is one of FAULT_KINDS."""
+
+    kind: str
+    t: float
+    detail: str
+
+    def __str__(self):
+        return f"{self.kind} at t = {self.t:.3f} s: {self.detail}"
+
+
+FAULT_KINDS = ("sensor-timeout", "protection", "implausible-pressure", "implausible-position")
+WATCHED = ("p_ch", "x_pst")  # the signals the controller cannot work without
+
+
+class FaultWatch:
+    """Checks every sensor value and frame the ECU receives; ``fault`` is the first one found."""
+
+    def __init__(self, params: WatchParams, t0: float):
+        self.params = params
+        self.fault: Fault | None = None
+        self._last = {name: t0 for name in WATCHED}  # start-up counts as the last valid frame
+        self._failures: dict[str, int] = {}
+
+    def _latch(self, kind: str, t: float, detail: str) -> None:
+        if self.fault is None:
+            self.fault = Fault(kind, t, detail)
+
+    def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
+        """A valid frame (end-to-end check passed) carrying ``values``, SI, plant names."""
+        p = self.params
+        self._failures[message] = 0
+        for name in WATCHED:
+            if name in values:
+                self._last[name] = t
+        if "p_ch" in values:
+            p_ch = values["p_ch"]
+            if not p.p_ch_min <= p_ch <= p.p_ch_max:
+                self._latch("implausible-pressure", t, f"p_ch = {p_ch:.0f} Pa outside "
+                            f"[{p.p_ch_min:.0f}, {p.p_ch_max:.0f}] Pa")
+            elif "p_sup" in values and p_ch > values["p_sup"] + p.p_over_sup:
+                self._latch("implausible-pressure", t, f"p_ch = {p_ch:.0f} Pa above the "
+                            f"supply p_sup = {values['p_sup']:.0f} Pa")
+        if "x_pst" in values and not p.x_pst_min <= values["x_pst"] <= p.x_pst_max:
+            self._latch("implausible-position", t, f"x_pst = {values['x_pst'] * 1e3:.2f} mm "
+                        f"outside [{p.x_pst_min * 1e3:.1f}, {p.x_pst_max * 1e3:.1f}] mm")
+
+    def protection_error(self, t: float, message: str, why: str) -> None:
+        """A frame of ``message`` failed its end-to-end check (CRC, counter or length)."""
+        n = self._failures.get(message, 0) + 1
+        self._failures[message] = n
+        if n >= self.params.n_protection:
+            self._latch("protection", t, f"{n} consecutive failed frames of {message} ({why})")
+
+    def tick(self, t: float) -> None:
+        """Check the timeouts at ``t``."""
+        for name, t_last in self._last.items():
+            if t - t_last > self.params.t_timeout:
+                self._latch("sensor-timeout", t, f"no valid {name} for {(t - t_last) * 1e3:.0f} ms")

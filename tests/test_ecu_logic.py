@@ -1,0 +1,146 @@
+"""The reference ECU's logic on its own: valve choice, peak and hold, the shift sequence, the
+fault watch and the profile file."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from epc_hil.ecu.control import BE, BL, SE, SL, ControlParams, PositionController
+from epc_hil.ecu.controller import ClutchEcu
+from epc_hil.ecu.program import Step, load_profile
+from epc_hil.ecu.shift import GearShift, ShiftParams
+from epc_hil.ecu.watch import FaultWatch, WatchParams
+from epc_hil.errors import ConfigError
+
+MM = 1e-3
+
+
+def test_load_and_exhaust_valves_are_never_open_together():
+    tracker = PositionController()
+    for x_set, x_pst, v in itertools.product(
+        np.linspace(0, 22, 23) * MM, np.linspace(0, 22, 45) * MM, (-0.3, 0.0, 0.3)
+    ):
+        tracker.v_est = v
+        open_ = tracker.valves_for(x_set, x_pst)
+        assert not ((open_[SL] or open_[BL]) and (open_[SE] or open_[BE]))  # IC1
+
+
+def test_small_valve_for_fine_moves_big_as_well_for_fast_ones():
+    tracker = PositionController(ControlParams(band_big=2.5 * MM))
+    assert list(tracker.valves_for(10 * MM, 9 * MM)) == [True, False, False, False]
+    assert list(tracker.valves_for(10 * MM, 5 * MM)) == [True, True, False, False]
+    assert list(tracker.valves_for(10 * MM, 11 * MM)) == [False, False, True, False]
+    assert list(tracker.valves_for(10 * MM, 16 * MM)) == [False, False, True, True]
+
+
+def test_dead_band_has_hysteresis_so_a_held_piston_does_not_chatter():
+    p = ControlParams(band_stop=0.25 * MM, band_start=0.6 * MM)
+    tracker = PositionController(p)
+    assert not tracker.valves_for(10 * MM, 9.5 * MM).any()  # held: 0.5 mm is inside band_start
+    assert tracker.valves_for(10 * MM, 9.3 * MM).any()  # 0.7 mm starts it
+    assert tracker.valves_for(10 * MM, 9.7 * MM).any()  # moving: 0.3 mm is outside band_stop
+    assert not tracker.valves_for(10 * MM, 9.8 * MM).any()
+
+
+def test_a_moving_piston_is_stopped_early_by_the_lead_prediction():
+    tracker = PositionController(ControlParams(t_lead=0.02))
+    for k in range(50):  # 0.1 m/s outwards, sampled every ms
+        tracker.observe(k * 1e-3, 5 * MM + 0.1 * k * 1e-3)
+    assert tracker.v_est == pytest.approx(0.1, rel=0.01)
+    x_now = 5 * MM + 0.1 * 49e-3
+    assert not tracker.valves_for(x_now + 1.5 * MM, x_now)[[SL, BL]].any()  # 2 mm predicted
+
+
+def test_open_valve_gets_pull_in_duty_then_hold_duty_compensated_for_supply_voltage():
+    p = ControlParams(md_peak=1.0, t_peak=0.02, md_hold=0.6)
+    tracker = PositionController(p)
+    open_ = np.array([True, False, False, False])
+    assert tracker.duties(0.0, open_, U_sup=24.0)[SL] == 1.0
+    assert tracker.duties(0.019, open_, U_sup=24.0)[SL] == 1.0
+    assert tracker.duties(0.021, open_, U_sup=24.0)[SL] == pytest.approx(0.6)
+    assert tracker.duties(0.03, open_, U_sup=18.0)[SL] == pytest.approx(0.8)
+    assert tracker.duties(0.04, open_, U_sup=12.0)[SL] == 1.0  # capped at md_peak
+    assert list(tracker.duties(0.05, np.zeros(4, dtype=bool), U_sup=24.0)) == [0, 0, 0, 0]
+    assert tracker.duties(0.06, open_, U_sup=24.0)[SL] == 1.0  # reopened: pull in again
+
+
+def test_shift_runs_its_phases_in_order_on_the_positions_it_reaches():
+    p = ShiftParams(x_open=18 * MM, x_kiss=6 * MM, t_hold=0.3, t_slow=0.4)
+    shift = GearShift(p, t0=0.0)
+    assert shift.target(0.0, 0.0, 1e5) == p.x_open
+    assert shift.target(0.1, 17.5 * MM, 5e5) == p.x_open and shift.phase == "hold"
+    assert shift.target(0.39, 18 * MM, 5e5) == p.x_open and shift.phase == "hold"
+    assert shift.target(0.41, 18 * MM, 5e5) == p.x_kiss and shift.phase == "engage-fast"
+    assert shift.target(0.5, 6.2 * MM, 3e5) == pytest.approx(p.x_kiss)
+    assert shift.phase == "engage-slow"
+    assert shift.target(0.7, 4 * MM, 2e5) == pytest.approx(p.x_kiss / 2)
+    assert shift.target(0.95, 0.2 * MM, 1.5e5) is None and shift.phase == "vent"
+    assert not shift.done
+    shift.target(1.0, 0.0, 1.1e5)
+    assert shift.done and shift.done_at == 1.0
+
+
+def test_sensor_silence_beyond_the_timeout_is_a_fault():
+    watch = FaultWatch(WatchParams(t_timeout=0.05), t0=0.0)
+    watch.sensors(0.01, {"p_ch": 1e5, "x_pst": 0.0})
+    watch.tick(0.06)
+    assert watch.fault is None
+    watch.sensors(0.07, {"x_pst": 0.0})  # position keeps coming, pressure does not
+    watch.tick(0.0611)
+    assert watch.fault.kind == "sensor-timeout" and "p_ch" in watch.fault.detail
+
+
+def test_consecutive_protection_errors_make_a_fault_an_isolated_one_does_not():
+    watch = FaultWatch(WatchParams(n_protection=3), t0=0.0)
+    for t in (0.01, 0.03):
+        watch.protection_error(t, "EPC_Pressure", "crc")
+        watch.protection_error(t, "EPC_Pressure", "crc")
+        watch.sensors(t + 0.01, {"p_ch": 2e5}, "EPC_Pressure")
+    assert watch.fault is None
+    for t in (0.05, 0.06, 0.07):
+        watch.protection_error(t, "EPC_Pressure", "counter")
+    assert watch.fault.kind == "protection" and watch.fault.t == 0.07
+
+
+@pytest.mark.parametrize("values", [{"p_ch": 0.0}, {"p_ch": 15e5}, {"p_ch": 10e5, "p_sup": 8e5}])
+def test_implausible_pressure_is_a_fault(values):
+    watch = FaultWatch(WatchParams(), t0=0.0)
+    watch.sensors(0.01, values)
+    assert watch.fault.kind == "implausible-pressure"
+
+
+def test_fault_de_energises_every_valve_and_is_reported_once():
+    ecu = ClutchEcu([Step(0.0, 10 * MM)])
+    ecu.sensors(0.0, {"p_ch": 1e5, "x_pst": 0.0})
+    assert ecu.step(0.001).any()  # moving out towards 10 mm
+    ecu.sensors(0.002, {"p_ch": 0.0, "x_pst": 0.5 * MM})  # pressure sensor shorted to ground
+    for t in (0.003, 0.004):
+        assert not ecu.step(t).any()
+    assert ecu.phase == "fault" and ecu.fault.kind == "implausible-pressure"
+    assert sum("FAULT" in e.text for e in ecu.events) == 1
+
+
+def test_profile_file_gives_steps_and_shift_parameters_in_si(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text("[shift]\nx_kiss_mm = 5\nt_hold = 0.2\n"
+                 "[[step]]\nat = 0.1\nsetpoint_mm = 12.5\n[[step]]\nat = 1\nshift = true\n")
+    steps, shift = load_profile(f)
+    assert steps == [Step(0.1, 0.0125), Step(1.0)]
+    assert shift.x_kiss == pytest.approx(0.005) and shift.t_hold == 0.2
+
+
+@pytest.mark.parametrize("text, names", [
+    ("[[step]]\nsetpoint_mm = 1\n", "step[0].at"),
+    ("[[step]]\nat = 0\nsetpoint_mm = 1\nshift = true\n", "step[0]"),
+    ("[[step]]\nat = 0\nsetpoint_mm = 'x'\n", "step[0].setpoint_mm"),
+    ("[shift]\nx_kiss = 5\n[[step]]\nat = 0\nshift = true\n", "shift.x_kiss"),
+    ("[shift]\nx_kiss_mm = 30\n[[step]]\nat = 0\nshift = true\n", "x_kiss < x_open"),
+    ("stp = 1\n", "'stp'"),
+])
+def test_bad_profile_is_an_error_naming_file_and_key(tmp_path, text, names):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_profile(f)
+    assert str(f) in str(err.value) and names in str(err.value)
