@@ -1,0 +1,92 @@
+"""The clocks that pace the period loop.
+
+Both hand out deadlines on a fixed grid of one period. ``RealTimeClock`` waits for them on
+the monotonic clock; ``VirtualClock`` jumps to them, so that a run depends on its inputs only.
+"""
+
+import time
+
+_perf = time.perf_counter
+
+
+class RealTimeClock:
+    """Deadlines on the monotonic clock, reached by sleeping and then spinning the last part.
+
+    ``time.sleep`` wakes up late by a scheduler tick on a loaded machine, so it is asked to wake
+    ``spin`` seconds early and the rest is spent reading the clock. A period whose work ends past
+    the next deadline is an overrun; the grid then moves on to the first deadline still ahead
+    instead of running the missed periods back to back.
+    """
+
+    realtime = True
+
+    def __init__(self, period: float, spin: float = 200e-6):
+        self.period, self.spin = period, spin
+        self.overruns = 0
+        self.skipped = 0  # periods dropped from the grid by resynchronising
+        self.start()
+
+    def start(self) -> None:
+        self.epoch = time.time()
+        self._t0 = _perf()
+        self._deadline = 0.0
+
+    def now(self) -> float:
+        """Seconds since ``start``."""
+        return _perf() - self._t0
+
+    def wait(self) -> float:
+        """Block until the current deadline; the lateness of the wake-up in s."""
+        target = self._t0 + self._deadline
+        rest = target - _perf() - self.spin
+        if rest > 0:
+            time.sleep(rest)
+        while (now := _perf()) < target:
+            pass
+        return now - target
+
+    def done(self) -> bool:
+        """Close the period's work: move to the next deadline; True if it was an overrun."""
+        self._deadline += self.period
+        late = self.now() - self._deadline
+        if late <= 0:
+            return False
+        self.overruns += 1
+        missed = int(late // self.period) + 1
+        self.skipped += missed
+        self._deadline += missed * self.period
+        return True
+
+
+class VirtualClock:
+    """Simulated time as the clock: each deadline is reached at once, nothing is ever late.
+
+    ``now`` is the deadline itself, so that everything the loop derives from the clock (frame
+    time stamps, the status frame's real-time factor of 1) is the same on every run.
+    """
+
+    realtime = False
+    overruns = 0
+    skipped = 0
+
+    def __init__(self, period: float):
+        self.period = period
+        self.start()
+
+    def start(self) -> None:
+        self.epoch = 0.0
+        self._k = 0
+
+    def now(self) -> float:
+        return self._k * self.period
+
+    def wait(self) -> float:
+        return 0.0
+
+    def done(self) -> bool:
+        self._k += 1
+        return False
+
+
+def make_clock(kind: str, period: float) -> RealTimeClock | VirtualClock:
+    return {"realtime": RealTimeClock, "virtual": VirtualClock}[kind](period)

@@ -1,0 +1,184 @@
+"""The emulator: one period of the HIL loop, repeated on a clock.
+
+Each period, at its boundary t_k: drain the bus → newest valid command → scenario → signals of
+the state at t_k → sensor faults → frames due at t_k → bus, then advance the plant to t_k+1.
+A command received during period k is drained at t_k+1 and drives the plant over period k+1,
+so the frames sent at t_k+2, the end of period k+1, show its effect (the terminal voltages
+already at t_k+1).
+"""
+
+import time
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+
+from epc_hil.plant.state import D_NOMINAL
+from epc_hil.runtime.bus import BusLink
+from epc_hil.runtime.clock import RealTimeClock, VirtualClock
+from epc_hil.runtime.hook import ScenarioHook
+from epc_hil.runtime.log import FrameLog, PlantTrace
+from epc_hil.runtime.summary import Histogram
+from epc_hil.solver.base import Stepper
+
+# Run states as the status frame carries them.
+RUNNING, PAUSED, FAIL_SAFE = 1, 2, 3
+
+
+class Emulator:
+    def __init__(
+        self,
+        link: BusLink,
+        codec,
+        stepper: Stepper,
+        clock: RealTimeClock | VirtualClock,
+        d: np.ndarray | None = None,
+        scenario: ScenarioHook | None = None,
+        frame_log: FrameLog | None = None,
+        trace: PlantTrace | None = None,
+    ):
+        self.link, self.codec, self.stepper, self.clock = link, codec, stepper, clock
+        self.period = clock.period
+        self.d = (D_NOMINAL if d is None else d).astype(float).copy()
+        self.scenario, self.frame_log, self.trace = scenario, frame_log, trace
+        if scenario is not None:
+            scenario.start(stepper, codec, self.d)
+        self._x0, self._t0 = stepper.x.copy(), stepper.t
+        self.paused = False
+        self.cycles = 0
+        self.command_timeouts = 0
+        self._timed_out = False
+        self.frames_out: Counter[str] = Counter()
+        self.lateness, self.execution = Histogram(), Histogram()
+        self.u = np.zeros(4)
+        self.signals: np.ndarray | None = None
+        self._stop_reason: str | None = None
+        self._wall0 = time.perf_counter()
+
+    # -- one period ---------------------------------------------------------------------------
+
+    def step(self) -> None:
+        lateness = self.clock.wait()
+        started = time.perf_counter()
+        t = self.stepper.t
+        for msg in self.link.drain(t):
+            self.codec.receive(msg, t)
+            self._log(msg, is_rx=True)
+        self._obey(t)
+        self.u, timed_out = self.codec.command(t)
+        self.command_timeouts += timed_out and not self._timed_out
+        self._timed_out = timed_out
+        if self.scenario is not None:
+            self.scenario.step(t, self.d)
+        signals = self.stepper.signals(self.u, self.d)
+        if self.scenario is not None:
+            signals = self.scenario.sense(t, signals)
+        self.signals = signals
+        for msg in self.codec.frames_due(t, signals, self.status()):
+            if self.link.send(t, msg):
+                self._log(msg, is_rx=False)
+                self.frames_out[f"0x{msg.arbitration_id:X}"] += 1
+        if self.trace is not None:
+            self.trace.sample(t, self.stepper.x, self.u, self.d)
+        if not self.paused:
+            self.stepper.advance(self.u, self.d, self.period)
+        self.execution.add(time.perf_counter() - started)
+        self.lateness.add(lateness)
+        self.clock.done()
+        self.cycles += 1
+
+    def _obey(self, t: float) -> None:
+        """The test host's control frame: run, pause, reset, scenario event."""
+        for request, arg in self.codec.requests(t):
+            if request == "run":
+                self.paused = False
+            elif request == "pause":
+                self.paused = True
+            elif request == "reset":
+                self.stepper.reset(self._x0, t)
+            elif request == "event" and self.scenario is not None:
+                self.scenario.trigger(t, arg)
+
+    def _log(self, msg, is_rx: bool) -> None:
+        if self.frame_log is not None:
+            self.frame_log.write(msg, self.clock.now(), is_rx)
+
+    # -- a run --------------------------------------------------------------------------------
+
+    def run(
+        self,
+        duration: float = float("inf"),
+        on_status: Callable[["Emulator"], None] | None = None,
+        status_every: float = 0.5,
+    ) -> dict:
+        """Run ``duration`` s of simulated time or until ``stop``; close the logs; the summary."""
+        end = self.stepper.t + duration - 0.5 * self.period
+        next_status = status_every
+        self.clock.start()
+        self._wall0 = time.perf_counter()
+        try:
+            while self._stop_reason is None and self.stepper.t < end:
+                self.step()
+                if on_status is not None and time.perf_counter() - self._wall0 >= next_status:
+                    on_status(self)
+                    next_status += status_every
+        except BaseException as exc:
+            self._stop_reason = self._stop_reason or f"{type(exc).__name__}: {exc}"
+            raise
+        finally:
+            self.close()
+        return self.summary()
+
+    def stop(self, reason: str) -> None:
+        """End the run after the current period (safe to call from a signal handler)."""
+        self._stop_reason = reason
+
+    def close(self) -> None:
+        for sink in (self.frame_log, self.trace):
+            if sink is not None:
+                sink.close()
+        self.link.close()
+
+    # -- what it reports ----------------------------------------------------------------------
+
+    @property
+    def run_state(self) -> int:
+        if self.paused:
+            return PAUSED
+        return FAIL_SAFE if self._timed_out else RUNNING
+
+    def real_time_factor(self) -> float:
+        """Simulated seconds per second of the loop's clock (1 on the virtual clock)."""
+        elapsed = self.clock.now()
+        return (self.stepper.t - self._t0) / elapsed if elapsed > 0 else 1.0
+
+    def status(self) -> dict:
+        """The status frame's fields."""
+        return {
+            "t_sim": self.stepper.t,
+            "run_state": self.run_state,
+            "overruns": self.clock.overruns,
+            "command_timeouts": self.command_timeouts,
+            "protection_errors": self.codec.protection_errors,
+            "fault_bits": 0 if self.scenario is None else self.scenario.fault_bits,
+            "rtf": self.real_time_factor(),
+        }
+
+    def summary(self) -> dict:
+        wall = time.perf_counter() - self._wall0
+        simulated = self.stepper.t - self._t0
+        return {
+            "cycles": self.cycles,
+            "t": simulated,
+            "wall": wall,
+            "rtf": simulated / wall if wall > 0 else float("nan"),
+            "overruns": self.clock.overruns,
+            "lateness": self.lateness.figures(),
+            "execution": self.execution.figures(),
+            "frames_in": dict(self.codec.counts),
+            "frames_out": dict(self.frames_out),
+            "protection_errors": self.codec.protection_errors,
+            "command_timeouts": self.command_timeouts,
+            "bus": {k: v for k, v in self.link.counts.items() if v},
+            "stopped_by": self._stop_reason,
+        }

@@ -1,0 +1,63 @@
+"""Run statistics: timing percentiles in bounded memory, and the final summary."""
+
+import numpy as np
+
+
+class Histogram:
+    """Durations in 1 us bins up to ``span`` s, exact maximum kept aside.
+
+    A run of hours at 1 kHz would hold millions of samples; the bins hold the percentiles to
+    1 us at a fixed 400 kB, the last bin collecting everything beyond ``span``.
+    """
+
+    RESOLUTION = 1e-6
+
+    def __init__(self, span: float = 0.05):
+        self.counts = np.zeros(int(span / self.RESOLUTION) + 1, dtype=np.int64)
+        self._last = len(self.counts) - 1
+        self.n = 0
+        self.max = 0.0
+
+    def add(self, value: float) -> None:
+        value = max(value, 0.0)
+        self.counts[min(int(value / self.RESOLUTION), self._last)] += 1
+        self.n += 1
+        if value > self.max:
+            self.max = value
+
+    def percentile(self, q: float) -> float:
+        """The upper edge of the bin holding the q-th percentile (q in %); the maximum past the span."""
+        if self.n == 0:
+            return float("nan")
+        rank = int(np.ceil(q / 100.0 * self.n))
+        b = int(np.searchsorted(np.cumsum(self.counts), max(rank, 1)))
+        return self.max if b == self._last else min((b + 1) * self.RESOLUTION, self.max)
+
+    def figures(self) -> dict:
+        return {"p50": self.percentile(50), "p99": self.percentile(99), "max": self.max}
+
+
+def _us(x: float) -> str:
+    return f"{x * 1e6:.0f} us"
+
+
+def format_summary(s: dict) -> str:
+    """The final summary of ``Emulator.summary()`` as a few lines of text."""
+    lat, exe = s["lateness"], s["execution"]
+    lines = [
+        f"cycles {s['cycles']}  simulated {s['t']:.3f} s  wall {s['wall']:.3f} s  "
+        f"real-time factor {s['rtf']:.3f}  overruns {s['overruns']}",
+        f"lateness   p50 {_us(lat['p50'])}  p99 {_us(lat['p99'])}  max {_us(lat['max'])}",
+        f"execution  p50 {_us(exe['p50'])}  p99 {_us(exe['p99'])}  max {_us(exe['max'])}",
+        "frames in   " + _counts(s["frames_in"]),
+        "frames out  " + _counts(s["frames_out"]),
+        f"protection errors {s['protection_errors']}  command timeouts {s['command_timeouts']}",
+        "bus  " + _counts(s["bus"]),
+    ]
+    if s.get("stopped_by"):
+        lines.append(f"stopped: {s['stopped_by']}")
+    return "\n".join(lines)
+
+
+def _counts(counts: dict) -> str:
+    return "  ".join(f"{k} {v}" for k, v in counts.items()) or "none"

@@ -1,0 +1,136 @@
+import can
+import pytest
+
+from epc_hil.runtime.bus import CAN_ERR_BUSOFF, BusLink
+
+
+class FlakyBus(can.BusABC):
+    """A virtual bus whose send and receive raise CanError while ``broken`` is set."""
+
+    def __init__(self, channel, broken=False):
+        self._inner = can.Bus(interface="virtual", channel=channel)
+        self.broken = broken
+        super().__init__(channel=channel)
+
+    def send(self, msg, timeout=None):
+        if self.broken:
+            raise can.CanOperationError("Failed to transmit: Network is down", 100)
+        self._inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        if self.broken:
+            raise can.CanOperationError("Failed to receive: Network is down", 100)
+        return self._inner.recv(timeout), False
+
+    def shutdown(self):
+        self._inner.shutdown()
+        super().shutdown()
+
+
+class Adapter:
+    """Opens FlakyBus instances; ``present`` False makes opening fail like a pulled-out adapter."""
+
+    def __init__(self, channel):
+        self.channel, self.present, self.opened = channel, True, []
+
+    def open(self):
+        if not self.present:
+            raise can.CanInitializationError("No such device")
+        self.opened.append(FlakyBus(self.channel))
+        return self.opened[-1]
+
+
+@pytest.fixture
+def rig(request):
+    channel = request.node.name
+    adapter = Adapter(channel)
+    events = []
+    link = BusLink(adapter.open, lambda t, text: events.append((t, text)))
+    peer = can.Bus(interface="virtual", channel=channel)
+    yield adapter, link, peer, events
+    link.close()
+    peer.shutdown()
+
+
+def frame(n=0):
+    return can.Message(arbitration_id=0x100 + n, data=[n], is_extended_id=False)
+
+
+def test_frames_pass_both_ways_while_the_bus_is_up(rig):
+    adapter, link, peer, _ = rig
+    peer.send(frame(1))
+    peer.send(frame(2))
+    assert [m.arbitration_id for m in link.drain(0.0)] == [0x101, 0x102]
+    assert link.send(0.0, frame(3))
+    assert peer.recv(1.0).arbitration_id == 0x103
+
+
+def test_a_failing_receive_loses_the_bus_without_raising_and_reconnects_after_back_off(rig):
+    adapter, link, peer, events = rig
+    adapter.opened[-1].broken = True
+    assert link.drain(1.0) == []
+    assert not link.up and link.counts["disconnects"] == 1
+    assert "bus lost" in events[-1][1]
+    assert link.drain(1.05) == [] and not link.up  # back-off of 0.1 s not over yet
+    link.drain(1.1)
+    assert link.up and link.counts["reconnects"] == 1 and events[-1][1] == "bus back"
+    peer.send(frame(4))
+    assert [m.arbitration_id for m in link.drain(1.2)] == [0x104]
+
+
+def test_nothing_queues_while_the_bus_is_gone(rig):
+    adapter, link, peer, _ = rig
+    adapter.opened[-1].broken = True
+    link.drain(0.0)
+    adapter.present = False
+    for k in range(1000):
+        assert link.send(0.001 * k, frame()) is False
+    assert link.counts["dropped_while_down"] == 1000
+    adapter.present = True
+    link.drain(10.0)
+    assert link.up
+    assert peer.recv(0.05) is None  # none of the dropped frames comes out after reconnecting
+
+
+def test_back_off_doubles_while_the_adapter_stays_away_up_to_its_cap(rig):
+    adapter, link, _, events = rig
+    adapter.opened[-1].broken = True
+    link.drain(0.0)
+    adapter.present = False
+    t = 0.0
+    for _ in range(10):
+        t = link._retry_at
+        link.drain(t)
+    waits = [float(text.split("next try in ")[1].split(" s")[0]) for _, text in events[1:]]
+    assert waits[:4] == [0.2, 0.4, 0.8, 1.6]
+    assert max(waits) == 5.0
+    assert not link.up
+
+
+def test_a_single_failed_send_drops_that_frame_but_keeps_the_bus(rig):
+    adapter, link, peer, _ = rig
+    adapter.opened[-1].broken = True
+    assert link.send(0.0, frame()) is False
+    adapter.opened[-1].broken = False
+    assert link.send(0.001, frame(5)) is True
+    assert link.up and link.counts["send_errors"] == 1 and link.counts["disconnects"] == 0
+    assert peer.recv(1.0).arbitration_id == 0x105
+
+
+def test_sends_failing_for_longer_than_down_after_lose_the_bus(rig):
+    adapter, link, _, _ = rig
+    adapter.opened[-1].broken = True
+    for k in range(101):
+        link.send(0.001 * k, frame())
+    assert not link.up and link.counts["disconnects"] == 1
+
+
+def test_error_frames_and_bus_off_are_counted_not_passed_on(rig):
+    adapter, link, peer, events = rig
+    peer.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=[0] * 8))
+    peer.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=[0] * 8))
+    peer.send(frame(6))
+    assert [m.arbitration_id for m in link.drain(0.0)] == [0x106]
+    assert link.counts["error_frames"] == 2 and link.counts["bus_off"] == 1
+    assert link.up
+    assert "bus-off" in events[-1][1]
