@@ -21,8 +21,9 @@ from epc_hil.runtime.log import FrameLog, PlantTrace
 from epc_hil.runtime.summary import Histogram
 from epc_hil.solver.base import Stepper
 
-# Run states as the status frame carries them.
-RUNNING, PAUSED, FAIL_SAFE = 1, 2, 3
+# Run states as the status frame carries them (VAL_ of EPC_Status.RunState).
+RUNNING, PAUSED = 1, 2
+RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 
 
 class Emulator:
@@ -54,6 +55,7 @@ class Emulator:
         self.signals: np.ndarray | None = None
         self._stop_reason: str | None = None
         self._wall0 = time.perf_counter()
+        self._rtf, self._rtf_mark = 1.0, (0.0, self._t0)
 
     # -- one period ---------------------------------------------------------------------------
 
@@ -116,6 +118,7 @@ class Emulator:
         next_status = status_every
         self.clock.start()
         self._wall0 = time.perf_counter()
+        self._rtf_mark = (0.0, self.stepper.t)
         try:
             while self._stop_reason is None and self.stepper.t < end:
                 self.step()
@@ -141,27 +144,27 @@ class Emulator:
 
     # -- what it reports ----------------------------------------------------------------------
 
-    @property
-    def run_state(self) -> int:
-        if self.paused:
-            return PAUSED
-        return FAIL_SAFE if self._timed_out else RUNNING
-
     def real_time_factor(self) -> float:
-        """Simulated seconds per second of the loop's clock (1 on the virtual clock)."""
-        elapsed = self.clock.now()
-        return (self.stepper.t - self._t0) / elapsed if elapsed > 0 else 1.0
+        """Simulated seconds per second of the loop's clock over the last ``RTF_WINDOW``
+        (1 on the virtual clock, below 1 when overruns dropped periods)."""
+        now = self.clock.now()
+        mark_clock, mark_t = self._rtf_mark
+        if now - mark_clock >= RTF_WINDOW:
+            self._rtf = (self.stepper.t - mark_t) / (now - mark_clock)
+            self._rtf_mark = (now, self.stepper.t)
+        return self._rtf
 
     def status(self) -> dict:
-        """The status frame's fields."""
+        """The status frame's fields, by the names of the mapping's [status] table."""
         return {
-            "t_sim": self.stepper.t,
-            "run_state": self.run_state,
+            "sim_time": self.stepper.t,
+            "run_state": PAUSED if self.paused else RUNNING,
+            "cmd_timed_out": int(self._timed_out),
+            "rt_factor": self.real_time_factor(),
             "overruns": self.clock.overruns,
-            "command_timeouts": self.command_timeouts,
             "protection_errors": self.codec.protection_errors,
-            "fault_bits": 0 if self.scenario is None else self.scenario.fault_bits,
-            "rtf": self.real_time_factor(),
+            "cmd_timeouts": self.command_timeouts,
+            "active_faults": 0 if self.scenario is None else self.scenario.fault_bits,
         }
 
     def summary(self) -> dict:
