@@ -2,7 +2,8 @@
 
 The loop calls the scenario once per period with the simulated time; the scenario acts only
 through the disturbance vector ``d``, the live parameters ``Stepper.p``, the sensor fault
-chain on the signal vector and the codec's per-message bus fault settings. With no scenario
+chain on the signal vector, and the bus fault chain on the frames due (or the codec's
+per-message settings). With no scenario
 the loop runs the plant at its nominal disturbances.
 """
 
@@ -27,6 +28,10 @@ class ScenarioHook(Protocol):
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
         """The signals as the sensors report them (the sensor fault chain)."""
+
+    def transmit(self, t: float, frames: list) -> list:
+        """The frames due at ``t`` as the faulty bus carries them: dropped, held back, corrupted;
+        frames held back earlier come out here when their delay is over."""
 
     def trigger(self, t: float, event: int) -> None:
         """A scenario event requested by the test host's control frame."""

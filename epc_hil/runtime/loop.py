@@ -1,7 +1,8 @@
 """The emulator: one period of the HIL loop, repeated on a clock.
 
 Each period, at its boundary t_k: drain the bus → newest valid command → scenario → signals of
-the state at t_k → sensor faults → frames due at t_k → bus, then advance the plant to t_k+1.
+the state at t_k → sensor faults → frames due at t_k → bus faults → bus, then advance the
+plant to t_k+1.
 A command received during period k is drained at t_k+1 and drives the plant over period k+1,
 so the frames sent at t_k+2, the end of period k+1, show its effect (the terminal voltages
 already at t_k+1).
@@ -76,7 +77,10 @@ class Emulator:
         if self.scenario is not None:
             signals = self.scenario.sense(t, signals)
         self.signals = signals
-        for msg in self.codec.frames_due(t, signals, self.status()):
+        frames = self.codec.frames_due(t, signals, self.status())
+        if self.scenario is not None:
+            frames = self.scenario.transmit(t, frames)
+        for msg in frames:
             if self.link.send(t, msg):
                 self._log(msg, is_rx=False)
                 self.frames_out[f"0x{msg.arbitration_id:X}"] += 1
