@@ -1,0 +1,295 @@
+"""The CAN matrix in memory: a DBC file and a mapping file, checked against each other.
+
+The DBC says where bits are; the mapping (TOML) says which plant variable each signal
+carries and how SI units convert to the signal's unit. Both are read once, at start-up, into
+the small frozen objects below; any mismatch is a ConfigError naming file, message and signal.
+"""
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import cantools
+
+from epc_hil.codec.e2e import Protection
+from epc_hil.codec.layout import Field
+from epc_hil.errors import ConfigError
+from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
+
+DBC_DIR = Path(__file__).resolve().parents[2] / "dbc"
+DEFAULT_DBC = DBC_DIR / "epc.dbc"
+DEFAULT_MAPPING = DBC_DIR / "epc_mapping.toml"
+DEFAULT_COMMAND_TIMEOUT = 0.050  # s
+
+# Emulator status a status frame may carry, and what a control frame may ask.
+STATUS_NAMES = (
+    "sim_time", "run_state", "cmd_timed_out", "rt_factor",
+    "overruns", "protection_errors", "cmd_timeouts", "active_faults",
+)
+CONTROL_NAMES = ("request", "event_id")
+
+_SECTIONS = {"inputs": INPUT_NAMES, "signals": SIGNAL_NAMES, "status": STATUS_NAMES, "control": CONTROL_NAMES}
+_ENTRY_KEYS = {"message", "signal", "unit", "scale", "offset", "quantum", "noise"}
+_SENSOR_KEYS = {"quantum", "noise"}
+
+
+@dataclass(frozen=True)
+class Message:
+    """One DBC frame as the codec handles it."""
+
+    name: str
+    frame_id: int  # as the DBC gives it; the sender's mapped J1939 address is applied on send
+    is_extended: bool
+    length: int
+    cycle_time: float | None  # s; None for frames sent on event
+    sender: str | None
+    fields: tuple[Field, ...]  # every signal of the frame, mapped or not
+    e2e: Protection | None
+
+    @property
+    def pgn(self) -> int | None:
+        return j1939_pgn(self.frame_id)[0] if self.is_extended else None
+
+
+@dataclass(frozen=True)
+class Binding:
+    """A plant variable carried by one signal: raw = si * gain + bias."""
+
+    name: str
+    message: str
+    field: Field
+    gain: float
+    bias: float
+    quantum: float  # SI step of the sensor, 0 for none
+    noise: float  # SI standard deviation, 0 for none
+
+    def to_si(self, raw: int) -> float:
+        return (raw - self.bias) / self.gain
+
+
+@dataclass(frozen=True)
+class Matrix:
+    """The DBC and the mapping together: everything the codec of either side needs."""
+
+    messages: dict[str, Message]
+    inputs: tuple[Binding, ...]  # INPUT_NAMES order, all present
+    signals: tuple[Binding, ...]
+    status: tuple[Binding, ...]
+    control: tuple[Binding, ...]
+    choices: dict[str, dict[int, str]]  # value tables of status and control signals, by name
+    command_timeout: float
+    match_pgn: bool
+    addresses: dict[str, int]  # J1939 source address of each DBC node that has one
+    dbc_path: Path
+    mapping_path: Path
+
+    def messages_of(self, *groups: tuple[Binding, ...]) -> tuple[Message, ...]:
+        """The messages carrying the bindings of ``groups``, in DBC order."""
+        names = {b.message for group in groups for b in group}
+        return tuple(m for m in self.messages.values() if m.name in names)
+
+    def send_id(self, message: Message) -> int:
+        """The arbitration id ``message`` goes out with: its sender's mapped source address."""
+        address = self.addresses.get(message.sender)
+        if address is None or not message.is_extended:
+            return message.frame_id
+        return (message.frame_id & ~0xFF) | address
+
+
+def j1939_pgn(can_id: int) -> tuple[int, int | None]:
+    """PGN and destination address (None for PDU2, broadcast) of a 29-bit identifier."""
+    pgn = (can_id >> 8) & 0x3FFFF
+    if (pgn >> 8) & 0xFF < 240:  # PDU1: the PS byte is a destination address
+        return pgn & 0x3FF00, pgn & 0xFF
+    return pgn, None
+
+
+def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = None) -> Matrix:
+    """Read and check a DBC and its mapping (defaults: ``dbc/epc.dbc``, ``dbc/epc_mapping.toml``)."""
+    dbc_path = Path(dbc_path or DEFAULT_DBC)
+    mapping_path = Path(mapping_path or DEFAULT_MAPPING)
+    db = _read_dbc(dbc_path)
+    mapping = _read_toml(mapping_path)
+    return _Loader(db, dbc_path, mapping, mapping_path).matrix()
+
+
+def _read_dbc(path: Path):
+    try:
+        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such DBC file") from None
+    except Exception as exc:  # cantools raises its own parse errors and plain ones alike
+        raise ConfigError(f"{path}: not a usable DBC file: {exc}") from None
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such mapping file") from None
+    except tomllib.TOMLDecodeError as exc:
+        # A plant variable given twice in one table lands here ("Cannot overwrite a value").
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+class _Loader:
+    """Walks the mapping once; every complaint names the mapping file and the key."""
+
+    def __init__(self, db, dbc_path: Path, mapping: dict, mapping_path: Path):
+        self.db, self.dbc_path, self.mapping, self.path = db, dbc_path, mapping, mapping_path
+        self.carried: dict[tuple[str, str], str] = {}  # (message, signal) -> plant variable
+
+    def fail(self, where: str, what: str) -> ConfigError:
+        return ConfigError(f"{self.path}: {where}: {what}")
+
+    def table(self, key: str) -> dict:
+        value = self.mapping.get(key, {})
+        if not isinstance(value, dict):
+            raise self.fail(f"[{key}]", "must be a table")
+        return value
+
+    def matrix(self) -> Matrix:
+        unknown = set(self.mapping) - {"codec", "j1939", "e2e", *_SECTIONS}
+        if unknown:
+            raise self.fail(f"[{sorted(unknown)[0]}]", f"unknown section (known: codec, j1939, e2e, {', '.join(_SECTIONS)})")
+        protections = {name: self.protection(name, entry) for name, entry in self.table("e2e").items()}
+        sections = {key: self.section(key) for key in _SECTIONS}
+        missing = [n for n in INPUT_NAMES if n not in {b.name for b in sections["inputs"]}]
+        if missing:
+            raise self.fail("[inputs]", f"plant input {missing[0]} is not mapped (all of {', '.join(INPUT_NAMES)} must be)")
+        messages = {}
+        for m in self.db.messages:
+            fields = tuple(Field.from_signal(s, m.length) for s in m.signals)
+            cycle = m.cycle_time / 1000.0 if m.cycle_time else None
+            sender = m.senders[0] if m.senders else None
+            messages[m.name] = Message(m.name, m.frame_id, m.is_extended_frame, m.length, cycle, sender,
+                                       fields, protections.get(m.name))
+        matrix = Matrix(
+            messages=messages,
+            inputs=tuple(sorted(sections["inputs"], key=lambda b: INPUT_NAMES.index(b.name))),
+            signals=sections["signals"], status=sections["status"], control=sections["control"],
+            choices=self.choices(sections["status"] + sections["control"]),
+            command_timeout=self.command_timeout(),
+            match_pgn=bool(self.table("j1939").get("match_pgn", False)),
+            addresses=self.addresses(),
+            dbc_path=self.dbc_path, mapping_path=self.path,
+        )
+        self.check_directions(matrix)
+        return matrix
+
+    def message(self, where: str, name: str):
+        try:
+            m = self.db.get_message_by_name(name)
+        except KeyError:
+            raise self.fail(where, f"message {name!r} is not in {self.dbc_path}") from None
+        if m.is_multiplexed() or m.is_container:
+            raise self.fail(where, f"message {name!r} is multiplexed or a container, which the codec does not handle")
+        return m
+
+    def signal(self, where: str, message, name: str):
+        try:
+            s = message.get_signal_by_name(name)
+        except KeyError:
+            raise self.fail(where, f"signal {name!r} is not in message {message.name!r} of {self.dbc_path}") from None
+        if s.is_float:
+            raise self.fail(where, f"signal {message.name}.{name} is a float signal, which the codec does not handle")
+        return s
+
+    def section(self, key: str) -> tuple[Binding, ...]:
+        bindings = []
+        for name, entry in self.table(key).items():
+            where = f"[{key}] {name}"
+            if name not in _SECTIONS[key]:
+                raise self.fail(where, f"unknown {key[:-1] if key != 'status' else key} name (known: {', '.join(_SECTIONS[key])})")
+            bindings.append(self.binding(where, key, name, entry))
+        return tuple(bindings)
+
+    def binding(self, where: str, section: str, name: str, entry) -> Binding:
+        if not isinstance(entry, dict) or "message" not in entry or "signal" not in entry:
+            raise self.fail(where, "needs { message = ..., signal = ... }")
+        allowed = _ENTRY_KEYS if section == "signals" else _ENTRY_KEYS - _SENSOR_KEYS
+        if extra := set(entry) - allowed:
+            raise self.fail(where, f"unknown key {sorted(extra)[0]!r} (allowed: {', '.join(sorted(allowed))})")
+        message = self.message(where, entry["message"])
+        signal = self.signal(where, message, entry["signal"])
+        key = (message.name, signal.name)
+        if key in self.carried:
+            raise self.fail(where, f"{message.name}.{signal.name} already carries {self.carried[key]}: a signal carries one variable")
+        self.carried[key] = name
+        if "unit" in entry and entry["unit"] != (signal.unit or ""):
+            raise self.fail(where, f"unit {entry['unit']!r} but {message.name}.{signal.name} is in {signal.unit or 'no unit'!r}")
+        scale, offset, quantum, noise = (self.number(where, entry, k, d) for k, d in
+                                         (("scale", 1.0), ("offset", 0.0), ("quantum", 0.0), ("noise", 0.0)))
+        if scale == 0.0:
+            raise self.fail(where, "scale must not be 0")
+        if quantum < 0.0 or noise < 0.0:
+            raise self.fail(where, "quantum and noise must not be negative")
+        field = Field.from_signal(signal, message.length)
+        return Binding(name, message.name, field, scale / field.factor, (offset - field.offset) / field.factor,
+                       quantum, noise)
+
+    def number(self, where: str, entry: dict, key: str, default: float) -> float:
+        value = entry.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(where, f"{key} must be a finite number, not {value!r}")
+        return float(value)
+
+    def protection(self, name: str, entry) -> Protection:
+        where = f"[e2e] {name}"
+        if not isinstance(entry, dict) or not {"counter", "crc", "data_id"} <= set(entry):
+            raise self.fail(where, "needs { counter = ..., crc = ..., data_id = ... }")
+        message = self.message(where, name)
+        crc = self.signal(where, message, entry["crc"])
+        counter = self.signal(where, message, entry["counter"])
+        if crc.length != 8 or crc.is_signed or crc.start % 8 != (7 if crc.byte_order == "big_endian" else 0):
+            raise self.fail(where, f"CRC signal {message.name}.{crc.name} must be one whole unsigned byte")
+        # Within one byte, a Motorola field sits at the same bits as an Intel one ending at its start.
+        shift = counter.start - counter.length + 1 if counter.byte_order == "big_endian" else counter.start
+        if counter.is_signed or shift < 0 or shift // 8 != (shift + counter.length - 1) // 8:
+            raise self.fail(where, f"counter signal {message.name}.{counter.name} must be unsigned and within one byte")
+        data_id = entry["data_id"]
+        if isinstance(data_id, bool) or not isinstance(data_id, int) or not 0 <= data_id <= 0xFFFF:
+            raise self.fail(where, f"data_id must be an integer 0..0xFFFF, not {data_id!r}")
+        return Protection(data_id, crc.start // 8, shift, counter.length)
+
+    def choices(self, bindings) -> dict[str, dict[int, str]]:
+        found = {}
+        for b in bindings:
+            signal = self.db.get_message_by_name(b.message).get_signal_by_name(b.field.name)
+            if signal.choices:
+                found[b.name] = {int(k): str(v) for k, v in signal.choices.items()}
+        return found
+
+    def command_timeout(self) -> float:
+        codec = self.table("codec")
+        if extra := set(codec) - {"command_timeout"}:
+            raise self.fail("[codec]", f"unknown key {sorted(extra)[0]!r}")
+        timeout = self.number("[codec]", codec, "command_timeout", DEFAULT_COMMAND_TIMEOUT)
+        if timeout <= 0.0:
+            raise self.fail("[codec] command_timeout", f"must be positive, not {timeout}")
+        return timeout
+
+    def addresses(self) -> dict[str, int]:
+        j1939 = self.table("j1939")
+        if extra := set(j1939) - {"match_pgn", "addresses"}:
+            raise self.fail("[j1939]", f"unknown key {sorted(extra)[0]!r}")
+        addresses = j1939.get("addresses", {})
+        nodes = {n.name for n in self.db.nodes}
+        for node, address in addresses.items():
+            if node not in nodes:
+                raise self.fail(f"[j1939.addresses] {node}", f"no node of that name in {self.dbc_path}")
+            if isinstance(address, bool) or not isinstance(address, int) or not 0 <= address <= 253:
+                raise self.fail(f"[j1939.addresses] {node}", f"a source address is 0..253, not {address!r}")
+        return dict(addresses)
+
+    def check_directions(self, matrix: Matrix) -> None:
+        """A message goes one way: to the emulator (inputs, control) or from it (signals, status)."""
+        to_emulator = {b.message for b in matrix.inputs + matrix.control}
+        for b in matrix.signals + matrix.status:
+            if b.message in to_emulator:
+                raise self.fail(f"{b.name}", f"message {b.message!r} carries both commands and sensor values")
+        for m in matrix.messages_of(matrix.inputs, matrix.signals, matrix.status):
+            if m.cycle_time is None:
+                raise self.fail(m.name, f"message {m.name!r} has no GenMsgCycleTime in {self.dbc_path}")

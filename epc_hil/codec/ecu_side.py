@@ -1,0 +1,88 @@
+"""The controller's end of the bus, the mirror of ``plant_side``: commands out, sensors in.
+
+Used by the reference ECU and by tests; a test host also sends its control requests here.
+"""
+
+import can
+import numpy as np
+
+from epc_hil.codec.database import Matrix, load
+from epc_hil.codec.frames import Receiver, Transmitter, TxSettings
+from epc_hil.errors import EpcHilError
+from epc_hil.plant.state import INPUT_NAMES, N_SIGNALS, SIGNAL_NAMES
+
+
+class EcuCodec:
+    """Encodes valve commands with counter and CRC; checks and decodes sensor and status frames."""
+
+    def __init__(self, matrix: Matrix | None = None):
+        self.matrix = m = matrix or load()
+        own = m.addresses.get(m.messages_of(m.inputs)[0].sender)
+        self.receiver = Receiver(m, m.signals + m.status, own)
+        self.transmitter = Transmitter(m, m.inputs)
+        self.host = Transmitter(m, m.control)
+        self.signals = np.full(N_SIGNALS, np.nan)  # newest valid value of each mapped signal, SI
+        self.signal_time = np.full(N_SIGNALS, np.nan)  # arrival time of that value
+        self.status: dict[str, float | str] = {}  # newest status; run_state by its value-table name
+        self._slots = {name: [SIGNAL_NAMES.index(b.name) if b in m.signals else b.name for b in box.bindings]
+                       for name, box in self.receiver.inboxes.items()}
+        self._inputs = {name: [INPUT_NAMES.index(b.name) for b in box.bindings]
+                        for name, box in self.transmitter.outboxes.items()}
+        self._run_states = m.choices.get("run_state", {})
+        self._requests = {v: k for k, v in m.choices.get("request", {}).items()}
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Received frames by outcome (``epc_hil.codec.frames.OUTCOMES``)."""
+        return self.receiver.counts
+
+    @property
+    def protection_errors(self) -> int:
+        return self.receiver.protection_errors
+
+    @property
+    def tx_settings(self) -> dict[str, TxSettings]:
+        return self.transmitter.settings
+
+    def receive(self, msg: can.Message, t: float) -> bool:
+        """Take one frame from the bus; True if it updated values. Never raises."""
+        result = self.receiver.receive(msg, t)
+        if result is None:
+            return False
+        box, values = result
+        for slot, value in zip(self._slots[box.message.name], values):
+            if isinstance(slot, int):
+                self.signals[slot] = value
+                self.signal_time[slot] = t
+            elif slot == "run_state":
+                self.status[slot] = self._run_states.get(round(value), str(round(value)))
+            else:
+                self.status[slot] = value
+        return True
+
+    def value(self, name: str) -> float:
+        """Newest valid value of a plant signal by name (NaN before its first frame)."""
+        return float(self.signals[SIGNAL_NAMES.index(name)])
+
+    def frames_due(self, t: float, duties: np.ndarray) -> list[can.Message]:
+        """The command frames due at ``t`` (their GenMsgCycleTime) for duties in ``INPUT_NAMES`` order."""
+        frames = (self._encode(box, duties, t) for box in self.transmitter.due(t))
+        return [f for f in frames if f is not None]
+
+    def command_frames(self, duties: np.ndarray, t: float = 0.0) -> list[can.Message]:
+        """Every command frame now, whatever the schedule."""
+        frames = (self._encode(box, duties, t) for box in self.transmitter.outboxes.values())
+        return [f for f in frames if f is not None]
+
+    def control_frame(self, request: str, event_id: int = 0, t: float = 0.0) -> can.Message:
+        """A test host's request to the emulator ("Run", "Pause", "Reset", "TriggerEvent")."""
+        if request not in self._requests:
+            raise EpcHilError(f"request {request!r} is not in the value table ({', '.join(self._requests)})")
+        if len(self.host.outboxes) != 1:
+            raise EpcHilError(f"{self.matrix.mapping_path}: [control] must map request and event_id into one message")
+        values = {"request": self._requests[request], "event_id": event_id}
+        (box,) = self.host.outboxes.values()
+        return self.host.encode(box, [values[b.name] for b in box.bindings], t)
+
+    def _encode(self, box, duties: np.ndarray, t: float) -> can.Message | None:
+        return self.transmitter.encode(box, [duties[k] for k in self._inputs[box.message.name]], t)
