@@ -1,0 +1,224 @@
+"""Conditions such as ``x_pst > 0.010 and p_ch < 2e5``, parsed by a tiny grammar, never eval'd.
+
+Grammar (lowest precedence first)::
+
+    expr       := conjunction ("or" conjunction)*
+    conjunction:= negation ("and" negation)*
+    negation   := "not" negation | "(" expr ")" | comparison
+    comparison := sum OP sum              OP: < <= > >= == !=
+    sum        := product (("+" | "-") product)*
+    product    := factor (("*" | "/") factor)*
+    factor     := NUMBER | NAME | "-" factor | "abs" "(" sum ")" | "(" sum ")"
+
+Names are resolved when the condition is compiled, against the variables a run offers
+(``epc_hil.scenarios.variables``); an unknown name is an error then, not in the middle of a run.
+A compiled condition gives, besides true/false, a *margin*: how far it is from flipping
+(``b - a`` for ``a < b``; the smaller of two for ``and``, the larger for ``or``), which lets a
+passed ``never`` report its closest approach.
+"""
+
+import re
+from dataclasses import dataclass
+from typing import Callable
+
+_TOKEN = re.compile(
+    r"\s*(?:(?P<num>\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
+    r"|(?P<name>[A-Za-z_][A-Za-z0-9_.]*)|(?P<op><=|>=|==|!=|[<>()+\-*/]))"
+)
+_COMPARE = {
+    "<": lambda a, b: b - a,
+    "<=": lambda a, b: b - a,
+    ">": lambda a, b: a - b,
+    ">=": lambda a, b: a - b,
+    "==": lambda a, b: -abs(a - b),
+    "!=": lambda a, b: abs(a - b),
+}
+_STRICT = {"<", ">", "!="}  # a zero margin is false for these, true for the others
+_KEYWORDS = {"and", "or", "not", "abs"}
+
+Value = Callable[[object], float]  # reads one number from a run's sample
+
+
+class ConditionError(ValueError):
+    """A condition does not parse or names an unknown variable; the message says where."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """A compiled condition: ``holds(sample)``, ``margin(sample)`` and the names it reads."""
+
+    text: str
+    names: tuple[str, ...]
+    _eval: Callable[[object], tuple[bool, float]]
+
+    def holds(self, sample) -> bool:
+        return self._eval(sample)[0]
+
+    def margin(self, sample) -> float:
+        return self._eval(sample)[1]
+
+    def evaluate(self, sample) -> tuple[bool, float]:
+        return self._eval(sample)
+
+
+def _tokens(text: str) -> list[str]:
+    out, pos = [], 0
+    while pos < len(text):
+        if text[pos:].strip() == "":
+            break
+        m = _TOKEN.match(text, pos)
+        if not m or m.end() == pos:
+            raise ConditionError(f"unexpected character {text[pos:].strip()[0]!r} at column {pos + 1}")
+        out.append(m.group(m.lastgroup))
+        pos = m.end()
+    return out
+
+
+class _Parser:
+    def __init__(self, text: str, resolve: Callable[[str], Value]):
+        self.toks, self.i, self.resolve, self.names = _tokens(text), 0, resolve, []
+
+    def peek(self):
+        return self.toks[self.i] if self.i < len(self.toks) else None
+
+    def take(self, expected=None):
+        tok = self.peek()
+        if tok is None and expected is None:
+            raise ConditionError("the condition ends too early")
+        if expected is not None and tok != expected:
+            raise ConditionError(f"expected {expected!r}, found {tok or 'the end'!r}")
+        self.i += 1
+        return tok
+
+    def parse(self):
+        node = self.expr()
+        if self.peek() is not None:
+            raise ConditionError(f"unexpected {self.peek()!r} after a complete condition")
+        return node
+
+    def expr(self):
+        node = self.conjunction()
+        while self.peek() == "or":
+            self.take()
+            left, right = node, self.conjunction()
+            node = lambda s, l=left, r=right: _either(l(s), r(s))
+        return node
+
+    def conjunction(self):
+        node = self.negation()
+        while self.peek() == "and":
+            self.take()
+            left, right = node, self.negation()
+            node = lambda s, l=left, r=right: _both(l(s), r(s))
+        return node
+
+    def negation(self):
+        if self.peek() == "not":
+            self.take()
+            inner = self.negation()
+            return lambda s: _negate(inner(s))
+        if self.peek() == "(" and self._parenthesised_condition():
+            self.take("(")
+            node = self.expr()
+            self.take(")")
+            return node
+        return self.comparison()
+
+    def _parenthesised_condition(self) -> bool:
+        """Whether the "(" opening here encloses a condition rather than an arithmetic term."""
+        depth = 0
+        for tok in self.toks[self.i:]:
+            depth += tok == "("
+            depth -= tok == ")"
+            if depth == 0:
+                return False
+            if depth == 1 and (tok in _COMPARE or tok in ("and", "or", "not")):
+                return True
+        return False
+
+    def comparison(self):
+        left = self.sum()
+        op = self.peek()
+        if op not in _COMPARE:
+            raise ConditionError(f"expected a comparison (< <= > >= == !=), found {op or 'the end'!r}")
+        self.take()
+        right = self.sum()
+        if self.peek() in _COMPARE:
+            raise ConditionError("chained comparisons are not supported: join them with 'and'")
+        margin, strict = _COMPARE[op], op in _STRICT
+
+        def compare(s):
+            m = margin(left(s), right(s))
+            return (m > 0.0 if strict else m >= 0.0), m
+
+        return compare
+
+    def sum(self):
+        node = self.product()
+        while self.peek() in ("+", "-"):
+            op, left, right = self.take(), node, self.product()
+            node = (lambda s, l=left, r=right: l(s) + r(s)) if op == "+" else (lambda s, l=left, r=right: l(s) - r(s))
+        return node
+
+    def product(self):
+        node = self.factor()
+        while self.peek() in ("*", "/"):
+            op, left, right = self.take(), node, self.factor()
+            node = (lambda s, l=left, r=right: l(s) * r(s)) if op == "*" else (lambda s, l=left, r=right: _divide(l(s), r(s)))
+        return node
+
+    def factor(self):
+        tok = self.take()
+        if tok == "-":
+            inner = self.factor()
+            return lambda s: -inner(s)
+        if tok == "(":
+            node = self.sum()
+            self.take(")")
+            return node
+        if tok == "abs":
+            self.take("(")
+            node = self.sum()
+            self.take(")")
+            return lambda s: abs(node(s))
+        if tok[0].isdigit() or tok[0] == ".":
+            value = float(tok)
+            return lambda s: value
+        if tok in _KEYWORDS or not (tok[0].isalpha() or tok[0] == "_"):
+            raise ConditionError(f"expected a number or a variable, found {tok!r}")
+        if tok not in self.names:
+            self.names.append(tok)
+        return self.resolve(tok)
+
+
+def _both(a, b):
+    return a[0] and b[0], min(a[1], b[1])
+
+
+def _either(a, b):
+    return a[0] or b[0], max(a[1], b[1])
+
+
+def _negate(a):
+    return not a[0], -a[1]
+
+
+def _divide(a, b):
+    # A condition must never stop a run: x / 0 reads as an infinite value of the right sign.
+    return a / b if b != 0.0 else (float("inf") if a >= 0.0 else float("-inf"))
+
+
+def compile_condition(text: str, resolve: Callable[[str], Value]) -> Condition:
+    """Parse ``text``; ``resolve(name)`` gives a reader of the named variable or raises KeyError."""
+    if not isinstance(text, str) or not text.strip():
+        raise ConditionError("a condition must be a non-empty string")
+
+    def checked(name: str) -> Value:
+        try:
+            return resolve(name)
+        except KeyError:
+            raise ConditionError(f"undefined variable {name!r}") from None
+
+    parser = _Parser(text, checked)
+    root = parser.parse()
+    return Condition(text, tuple(parser.names), root)

@@ -1,0 +1,179 @@
+"""The timeline engine: fires a scenario's events and lets its active faults act.
+
+``ScenarioRun`` is the ``epc_hil.runtime.hook.ScenarioHook`` of the period loop, live or on
+the virtual clock, and of the offline runner alike. Each period, at the boundary t:
+
+1. ``step(t, d)``: fires the events that are due (times reached, conditions that held at
+   the last sample, host triggers, durations run out), then rebuilds ``d``, ``Stepper.p`` and
+   the codec's transmit settings from the active faults;
+2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns;
+   the sample (state, duties, disturbances, true and sensed signals) goes to the
+   expectations and to the condition triggers;
+3. ``transmit(t, frames)``: the bus faults filter the frames to send.
+
+``finish(t)`` closes the run and gives the verdicts. Every applied and cleared fault is a
+``Record`` in ``records``, goes to ``on_event`` and to the ``epc_hil.scenarios`` logger;
+``fault_bits`` is the status frame's active-fault field (bit i: ``GROUPS[i]``).
+"""
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from epc_hil.errors import ConfigError
+from epc_hil.plant import params as P
+from epc_hil.plant.cases import INITIAL_STATES
+from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, STATE_NAMES, T_AMB, X_PST
+from epc_hil.scenarios.faults import GROUPS, Fault, FaultContext, FaultParamError
+from epc_hil.scenarios.format import Event, Scenario, Start
+from epc_hil.scenarios.variables import Sample
+from epc_hil.scenarios.verdicts import Monitor, Verdict
+
+log = logging.getLogger("epc_hil.scenarios")
+_EPS = 1e-9  # s
+
+
+@dataclass(frozen=True)
+class Record:
+    t: float
+    action: str  # apply, clear, expire
+    id: str
+    fault: str
+    params: dict
+    cause: str  # "at 0.3 s", "when x_pst > 0.010", "clear event 'x'", "after 0.2 s"
+
+    def __str__(self):
+        params = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
+        return f"{self.t:9.4f} s  {self.action:6} {self.id} ({self.fault}{': ' + params if params else ''}) {self.cause}"
+
+
+def initial_state(start: Start, p: np.ndarray) -> np.ndarray:
+    """The named initial state with the file's overrides. When the chamber pressure or the
+    piston position is changed but not the gas mass, the mass is set for air at ambient
+    temperature in the new volume (eqs. 23, 26), so that a start is not a hidden temperature step."""
+    x = np.array(INITIAL_STATES[start.case], dtype=float)
+    for name, value in start.states.items():
+        x[STATE_NAMES.index(name)] = value
+    if {"p_ch", "x_pst"} & start.states.keys() and "m_ch" not in start.states:
+        volume = p[P.V_D] + x[X_PST] * p[P.A_PST]
+        x[M_CH] = x[P_CH] * volume / (p[P.R_GAS] * start.d[T_AMB])
+    return x
+
+
+@dataclass
+class _Active:
+    event: Event
+    fault: Fault
+    t_on: float
+
+
+class ScenarioRun:
+    def __init__(self, scenario: Scenario, on_event=None):
+        self.scenario, self.on_event = scenario, on_event
+        self.ctx: FaultContext | None = None
+        self.stepper = self.codec = None
+        self.u = np.zeros(N_INPUTS)
+        self.pending = list(scenario.events)
+        self.due: list[Event] = []  # condition and host triggers to fire at the next boundary
+        self.active: list[_Active] = []
+        self.fired: dict[str, float] = {}
+        self.records: list[Record] = []
+        self.monitors = [Monitor(e) for e in scenario.expectations]
+        self.fault_bits = 0
+
+    def start(self, stepper, codec, d: np.ndarray) -> None:
+        """Reset the plant to the scenario's initial state and disturbances; check every fault
+        against the plant's parameters and the codec's messages before the first period."""
+        self.stepper, self.codec = stepper, codec
+        stepper.reset(initial_state(self.scenario.start, stepper.p), 0.0)
+        d[:] = self.scenario.start.d
+        self.d_base = d.copy()
+        self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(),
+                                messages=frozenset(getattr(codec, "sent_messages", ())),
+                                message_of=getattr(codec, "message_of", lambda frame: ""))
+        for event in self.scenario.events:
+            if event.kind is not None:
+                try:
+                    event.make_fault().validate(self.ctx)
+                except FaultParamError as exc:
+                    raise ConfigError(f"{self.scenario.path}: {event.key}.{exc.key}: {exc}") from None
+
+    # -- 1. the period boundary ----------------------------------------------------------
+
+    def step(self, t: float, d: np.ndarray) -> None:
+        self.u = np.asarray(self.codec.command(t)[0], dtype=float)
+        for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
+            self._stop(a, t, "expire", f"after {a.event.duration:g} s")
+        for event in [e for e in self.pending if e in self.due or (e.at is not None and t >= e.at - _EPS)]:
+            self.pending.remove(event)
+            self._fire(event, t)
+        self.due.clear()
+        ctx = self.ctx
+        np.copyto(ctx.d, self.d_base)
+        np.copyto(ctx.p, ctx.p_base)
+        ctx.tx.clear()
+        for a in self.active:
+            a.fault.model(ctx, t)
+        apply_tx = getattr(self.codec, "apply_tx", None)
+        if apply_tx is not None:
+            apply_tx(ctx.tx)
+
+    def trigger(self, t: float, event: int) -> None:
+        """The test host asked for event number ``event``: the events with that ``trigger``
+        fire at the next boundary."""
+        self.due.extend(e for e in self.pending if e.trigger == event and e not in self.due)
+
+    def _fire(self, event: Event, t: float) -> None:
+        self.fired[event.id] = t
+        cause = (f"at {event.at:g} s" if event.at is not None
+                 else f"when {event.when.text}" if event.when is not None else f"on host trigger {event.trigger}")
+        if event.kind is None:
+            for a in [a for a in self.active if a.event.id == event.clear]:
+                self._stop(a, t, "clear", cause)
+            return
+        fault = event.make_fault()
+        fault.start(self.ctx, t)
+        self.active.append(_Active(event, fault, t))
+        self._record(Record(t, "apply", event.id, event.kind.name, event.params, cause))
+
+    def _stop(self, a: _Active, t: float, action: str, cause: str) -> None:
+        self.active.remove(a)
+        a.fault.stop(self.ctx)
+        self._record(Record(t, action, a.event.id, a.event.kind.name, a.event.params, cause))
+
+    def _record(self, record: Record) -> None:
+        self.records.append(record)
+        self.fault_bits = 0
+        for a in self.active:
+            self.fault_bits |= 1 << GROUPS.index(a.fault.group)
+        log.info("%s", record)
+        if self.on_event is not None:
+            self.on_event(record)
+
+    # -- 2. the signals at the boundary --------------------------------------------------
+
+    def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
+        sensed = signals.copy()
+        for a in self.active:
+            a.fault.sense(sensed, t)
+        sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed)
+        for event in self.pending:
+            if event.when is not None and event not in self.due and event.when.holds(sample):
+                self.due.append(event)
+        for m in self.monitors:
+            m.feed(sample, self.fired.get(m.exp.after))
+        return sensed
+
+    # -- 3. the frames due at the boundary -----------------------------------------------
+
+    def transmit(self, t: float, frames: list) -> list:
+        if self.ctx.released:
+            frames = self.ctx.released + list(frames)
+            self.ctx.released = []
+        for a in self.active:
+            frames = a.fault.transmit(self.ctx, frames, t)
+        return frames
+
+    def finish(self, t: float) -> list[Verdict]:
+        return [m.finish(t, self.fired.get(m.exp.after)) for m in self.monitors]

@@ -1,0 +1,54 @@
+"""Offline scenario runs on the virtual clock, with the file's ``[[commands]]`` playing the ECU.
+
+The order within a period is the runtime loop's (``epc_hil.runtime.loop``): at the boundary
+t, the command, the scenario step, the signals of the state at t and the sensor faults; then
+the plant advances one period. No bus is involved, so bus faults are logged and counted in
+the fault bits but change nothing here: they act in runs through the loop.
+"""
+
+import bisect
+
+import numpy as np
+
+from epc_hil.errors import PlantDomainError
+from epc_hil.plant.state import D_NOMINAL, N_INPUTS
+from epc_hil.scenarios.engine import ScenarioRun
+from epc_hil.scenarios.format import Scenario
+from epc_hil.scenarios.report import Outcome
+
+
+class ScriptedCommands:
+    """The ECU's part in an offline run: duty steps held until the next one (zeros before the
+    first). Offers ``command(t)`` as the codec does."""
+
+    def __init__(self, steps):
+        self.times = [at for at, _ in steps]
+        self.duties = [u for _, u in steps]
+        self.off = np.zeros(N_INPUTS)
+
+    def command(self, t: float) -> tuple[np.ndarray, bool]:
+        k = bisect.bisect_right(self.times, t + 1e-9)
+        return (self.duties[k - 1] if k else self.off), False
+
+
+def run_offline(scenario: Scenario, stepper, on_event=None, on_period=None) -> Outcome:
+    """Run ``scenario`` on ``stepper`` for its duration at its period; ``on_period(t, x, u, d,
+    sensed)`` sees every boundary (a trace writer, say). A plant leaving its domain ends the run
+    with the error in the outcome, the expectations decided at that time."""
+    run = ScenarioRun(scenario, on_event)
+    d = D_NOMINAL.copy()
+    run.start(stepper, ScriptedCommands(scenario.commands), d)
+    n = round(scenario.duration / scenario.period)
+    error = None
+    try:
+        for k in range(n + 1):
+            t = stepper.t
+            run.step(t, d)
+            sensed = run.sense(t, stepper.signals(run.u, d))
+            if on_period is not None:
+                on_period(t, stepper.x, run.u, d, sensed)
+            if k < n:
+                stepper.advance(run.u, d, scenario.period)
+    except PlantDomainError as exc:
+        error = str(exc)
+    return Outcome(scenario, run.finish(stepper.t), run.records, stepper.t, error)

@@ -1,0 +1,118 @@
+"""Expectations watched sample by sample, each ending in a verdict with the time and the
+values that decided it. No trace is kept: a run of any length costs the same memory."""
+
+import math
+from dataclasses import dataclass, field
+
+from epc_hil.scenarios.format import Expectation
+from epc_hil.scenarios.variables import Sample, resolve
+
+_EPS = 1e-9  # s: sample times are sums of periods
+
+
+@dataclass
+class Verdict:
+    name: str
+    kind: str
+    condition: str
+    passed: bool
+    t: float | None  # the instant that decided it (None: no sample decided it)
+    values: dict[str, float] = field(default_factory=dict)
+    detail: str = ""
+
+
+class Monitor:
+    """Watches one expectation; ``feed`` every sample, ``finish`` at the end of the run.
+
+    The window opens ``start`` seconds after the anchor event fired (or after 0) and lasts
+    ``span`` seconds or to the end of the run. ``always`` fails at the first sample where the
+    condition is false, ``never`` at the first where it is true; ``eventually`` passes at the
+    first sample, no later than ``within`` after the window opens, where it is true (and with
+    ``hold`` fails if it turns false again before the window closes).
+    """
+
+    def __init__(self, exp: Expectation):
+        self.exp = exp
+        self.readers = {n: resolve(n) for n in exp.condition.names}
+        self.verdict: Verdict | None = None  # set once decided
+        self.samples = 0
+        self.closest: tuple[float, float, dict] | None = None  # (margin, t, values)
+        self.became_true: tuple[float, dict] | None = None
+        self.last: tuple[float, dict] | None = None
+
+    def _values(self, sample: Sample) -> dict[str, float]:
+        return {n: read(sample) for n, read in self.readers.items()}
+
+    def _decide(self, passed: bool, t, values, detail: str):
+        e = self.exp
+        self.verdict = Verdict(e.name, e.kind, e.condition.text, passed, t, values or {}, detail)
+
+    def _window(self, anchor: float | None) -> tuple[float, float] | None:
+        if self.exp.after is not None and anchor is None:
+            return None
+        opens = (anchor or 0.0) + self.exp.start
+        return opens, opens + self.exp.span if self.exp.span is not None else math.inf
+
+    def feed(self, sample: Sample, anchor: float | None) -> None:
+        window = self._window(anchor)
+        if self.verdict is not None or window is None:
+            return
+        opens, closes = window
+        t = sample.t
+        if t < opens - _EPS or t > closes + _EPS:
+            return
+        holds, margin = self.exp.condition.evaluate(sample)
+        self.samples += 1
+        kind = self.exp.kind
+        if kind in ("always", "never"):
+            violated = holds if kind == "never" else not holds
+            if violated:
+                verb = "true" if kind == "never" else "false"
+                self._decide(False, t, self._values(sample), f"{verb} at {t:.4f} s")
+                return
+            margin = -margin if kind == "never" else margin
+            if self.closest is None or margin < self.closest[0]:
+                self.closest = (margin, t, self._values(sample))
+            return
+        if self.became_true is None:
+            if holds and t <= opens + self.exp.within + _EPS:
+                self.became_true = (t, self._values(sample))
+                if not self.exp.hold:
+                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin()}")
+            elif t > opens + self.exp.within + _EPS:
+                self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else self._values(sample),
+                             f"still false at the deadline, {self.exp.within:g} s after {self._origin()}")
+            else:
+                self.last = (t, self._values(sample))
+        elif not holds:
+            t1 = self.became_true[0]
+            self._decide(False, t, self._values(sample), f"true at {t1:.4f} s but false again at {t:.4f} s")
+
+    def _origin(self) -> str:
+        base = f"{self.exp.after!r}" if self.exp.after else "the start"
+        return base if self.exp.start == 0.0 else f"{self.exp.start:g} s after {base}"
+
+    def finish(self, t_end: float, anchor: float | None) -> Verdict:
+        if self.verdict is not None:
+            return self.verdict
+        window = self._window(anchor)
+        if window is None:
+            self._decide(False, None, None, f"event {self.exp.after!r} never happened")
+            return self.verdict
+        opens, closes = window
+        if self.samples == 0:
+            self._decide(False, None, None, f"the run ended ({t_end:.4f} s) before the window opened ({opens:.4f} s)")
+        elif self.exp.kind == "eventually" and self.became_true is None:
+            t, values = self.last
+            self._decide(False, t, values, f"never true before the run ended ({t_end:.4f} s)")
+        elif closes != math.inf and t_end < closes - _EPS:
+            self._decide(False, t_end, None, f"the run ended ({t_end:.4f} s) before the window closed ({closes:.4f} s)")
+        elif self.exp.kind == "eventually":
+            t, values = self.became_true
+            self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin()}, and held")
+        else:
+            _, t, values = self.closest
+            end = min(closes, t_end)
+            self._decide(True, t, values,
+                         f"held from {opens:.4f} s to {end:.4f} s ({self.samples} samples), closest at {t:.4f} s")
+        return self.verdict
