@@ -41,7 +41,7 @@ def pytest_report_header(config):
     elif _vcan_present():
         where = f"{VCAN_CHANNEL} on {_kernel()}"
     else:
-        where = f"no {VCAN_CHANNEL} on {_kernel()}: they fail (run them through scripts/vcan-run)"
+        where = f"no {VCAN_CHANNEL} on {_kernel()}, run them through scripts/vcan-run"
     return f"vcan tests: {where}"
 
 
