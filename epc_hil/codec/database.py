@@ -252,7 +252,7 @@ class _Loader:
         data_id = entry["data_id"]
         if isinstance(data_id, bool) or not isinstance(data_id, int) or not 0 <= data_id <= 0xFFFF:
             raise self.fail(where, f"data_id must be an integer 0..0xFFFF, not {data_id!r}")
-        return Protection(data_id, crc.start // 8, shift, counter.length)
+        return Protection(data_id, crc.start // 8, shift // 8, shift % 8, counter.length)
 
     def choices(self, bindings) -> dict[str, dict[int, str]]:
         found = {}

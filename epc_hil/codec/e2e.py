@@ -8,7 +8,7 @@ payload order. The CRC is CRC-8/SAE-J1850 of the reveng catalogue (polynomial 0x
 polynomial (CRC-8/GSM-A, check 0x37) is a different CRC and does not interoperate.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 CRC8_POLY = 0x1D
 CRC8_INIT = 0xFF
@@ -46,8 +46,15 @@ class Protection:
 
     data_id: int
     crc_byte: int  # index of the payload byte holding the CRC
-    counter_shift: int  # bit position of the counter in the little-endian payload integer
-    counter_bits: int
+    counter_byte: int  # the counter lies within one byte,
+    counter_bit: int  # from this bit (0 = least significant) up,
+    counter_bits: int  # this wide
+    _start: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        # The data ID opens every CRC: fold it in once.
+        start = _TABLE[_TABLE[CRC8_INIT ^ (self.data_id & 0xFF)] ^ (self.data_id >> 8)]
+        object.__setattr__(self, "_start", start)
 
     @property
     def modulus(self) -> int:
@@ -55,29 +62,28 @@ class Protection:
 
     def crc(self, payload: bytes | bytearray) -> int:
         """The CRC the frame must carry (its own CRC byte is left out of the sum)."""
-        crc = _TABLE[CRC8_INIT ^ (self.data_id & 0xFF)]
-        crc = _TABLE[crc ^ (self.data_id >> 8)]
-        for k, byte in enumerate(payload):
-            if k != self.crc_byte:
-                crc = _TABLE[crc ^ byte]
+        crc = self._start
+        for byte in payload[:self.crc_byte]:
+            crc = _TABLE[crc ^ byte]
+        for byte in payload[self.crc_byte + 1:]:
+            crc = _TABLE[crc ^ byte]
         return crc ^ CRC8_XOROUT
 
     def counter(self, payload: bytes | bytearray) -> int:
-        return (int.from_bytes(payload, "little") >> self.counter_shift) & (self.modulus - 1)
+        return (payload[self.counter_byte] >> self.counter_bit) & ((1 << self.counter_bits) - 1)
 
     def seal(self, payload: bytearray, counter: int) -> None:
         """Write ``counter`` and then the CRC into ``payload`` in place."""
-        value = int.from_bytes(payload, "little")
-        mask = (self.modulus - 1) << self.counter_shift
-        value = (value & ~mask) | ((counter % self.modulus) << self.counter_shift)
-        payload[:] = value.to_bytes(len(payload), "little")
+        mask = ((1 << self.counter_bits) - 1) << self.counter_bit
+        k = self.counter_byte
+        payload[k] = (payload[k] & ~mask) | ((counter << self.counter_bit) & mask)
         payload[self.crc_byte] = self.crc(payload)
 
     def check_counter(self, counter: int, last: int | None) -> str:
         """Judge a received counter against the last one accepted (None: nothing yet)."""
         if last is None:
             return COUNTER_OK
-        delta = (counter - last) % self.modulus
+        delta = (counter - last) % (1 << self.counter_bits)
         if delta == 1:
             return COUNTER_OK
         return COUNTER_REPEATED if delta == 0 else COUNTER_SKIPPED

@@ -4,6 +4,9 @@
 length, CRC and alive counter, and decodes the mapped signals to SI, counting every frame by
 outcome. ``Transmitter`` knows when each frame is due, encodes SI values, writes the alive
 counter and the CRC as the frame goes out, and offers per-message bus-fault settings.
+
+Both run every period, so each message's work is laid out at load time as tuples of plain
+numbers (cantools' general encoder would cost tens of microseconds per frame).
 """
 
 import math
@@ -43,6 +46,9 @@ class Inbox:
         self.message = message
         self.bindings = bindings
         self.big_endian = any(b.field.big_endian for b in bindings)
+        # raw = (word >> shift) & mask, two's complement if signed, clamped to [lo, hi]; si = (raw - bias) / gain
+        self.plan = tuple((b.field.big_endian, b.field.shift, b.field.mask, b.field.signed,
+                           b.field.raw_lo, b.field.raw_hi, b.bias, b.gain) for b in bindings)
         self.last_counter: int | None = None
         self.t_last: float | None = None  # arrival of the last frame applied
 
@@ -101,12 +107,13 @@ class Receiver:
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if box.big_endian else 0
         values, outcome = [], OK
-        for b in box.bindings:
-            f = b.field
-            raw = f.take(le, be)
-            if raw < f.raw_lo or raw > f.raw_hi:
-                raw, outcome = min(max(raw, f.raw_lo), f.raw_hi), CLAMPED
-            values.append(b.to_si(raw))
+        for big, shift, mask, signed, lo, hi, bias, gain in box.plan:
+            raw = ((be if big else le) >> shift) & mask
+            if signed and raw > mask >> 1:
+                raw -= mask + 1
+            if raw < lo or raw > hi:
+                raw, outcome = min(max(raw, lo), hi), CLAMPED
+            values.append((raw - bias) / gain)
         box.t_last = t
         self.counts[outcome] += 1
         return box, values
@@ -121,7 +128,7 @@ class TxSettings:
     """Bus-fault hooks of one transmitted message, read as each frame goes out."""
 
     enabled: bool = True
-    counter_mode: str = "normal"  # "normal" (+1), "freeze" (+0) or "skip" (+2 per frame)
+    counter: str = "normal"  # "normal" (+1), "freeze" (+0) or "skip" (+2 per frame)
     corrupt_crc: bool = False
 
 
@@ -135,14 +142,19 @@ class Outbox:
         self.message = message
         self.arbitration_id = matrix.send_id(message)
         self.bindings = bindings
-        self.settings = TxSettings()
-        self.counter = 0
-        self.slot: int | None = None  # index of the cycle slot last served
-        # Counter and CRC bits are overwritten when the frame is sealed.
+        self.big_endian = any(f.big_endian for f in message.fields)
+        # x = si * gain + bias must lie in [lo - 1/2, hi + 1/2) to round into [lo, hi] raw counts.
+        self.plan = tuple((b.gain, b.bias, b.field.raw_lo - 0.5, b.field.raw_hi + 0.5, b.field.raw_lo,
+                           b.field.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum)
+                          for b in bindings)
+        # Unmapped signals send their initial value; counter and CRC bits are overwritten on sealing.
         mapped = {b.field.name for b in bindings}
         unmapped = [f for f in message.fields if f.name not in mapped]
         self.base_le = sum(f.place(f.raw_initial) for f in unmapped if not f.big_endian)
         self.base_be = sum(f.place(f.raw_initial) for f in unmapped if f.big_endian)
+        self.settings = TxSettings()
+        self.counter = -1  # the alive counter last sent; the first frame carries 0
+        self.slot: int | None = None  # index of the cycle slot last served
 
 
 class Transmitter:
@@ -153,11 +165,28 @@ class Transmitter:
                          for m in matrix.messages_of(bindings)}
         self._cyclic = tuple(box for box in self.outboxes.values() if box.message.cycle_time)
         self.settings = {name: box.settings for name, box in self.outboxes.items()}
+        self._names = {box.arbitration_id: name for name, box in self.outboxes.items()}
         self.clamped = 0  # values clamped into their DBC range on the way out
         self.sent = 0
         self._rng = np.random.default_rng(seed)
-        self._noise = self._rng.standard_normal(_NOISE_BATCH)
+        self._noise = self._rng.standard_normal(_NOISE_BATCH).tolist()
         self._noise_at = 0
+
+    def message_of(self, frame: can.Message) -> str:
+        return self._names.get(frame.arbitration_id, "")
+
+    def apply(self, settings: dict[str, dict]) -> None:
+        """Reset every message's ``TxSettings``, then set the given ones (by message name)."""
+        if unknown := set(settings) - set(self.outboxes):
+            raise EpcHilError(f"transmit settings for {sorted(unknown)[0]!r}, which this side does not send")
+        for name, box in self.outboxes.items():
+            wanted = settings.get(name, {})
+            if unknown := set(wanted) - set(vars(box.settings)):
+                raise EpcHilError(f"{name}: no transmit setting {sorted(unknown)[0]!r}")
+            fresh = TxSettings(**wanted)
+            if fresh.counter not in _COUNTER_STEP:
+                raise EpcHilError(f"{name}: counter setting {fresh.counter!r} is not one of {', '.join(_COUNTER_STEP)}")
+            vars(box.settings).update(vars(fresh))  # in place: holders of the object see it
 
     def due(self, t: float) -> list[Outbox]:
         """The cyclic messages whose next slot has come at time ``t`` (at most one frame each)."""
@@ -171,11 +200,11 @@ class Transmitter:
 
     def reset(self) -> None:
         for box in self.outboxes.values():
-            box.slot, box.counter = None, 0
+            box.slot, box.counter = None, -1
 
     def _gauss(self) -> float:
         if self._noise_at == _NOISE_BATCH:
-            self._noise, self._noise_at = self._rng.standard_normal(_NOISE_BATCH), 0
+            self._noise, self._noise_at = self._rng.standard_normal(_NOISE_BATCH).tolist(), 0
         self._noise_at += 1
         return self._noise[self._noise_at - 1]
 
@@ -185,30 +214,35 @@ class Transmitter:
         if not settings.enabled:
             return None
         le, be = box.base_le, box.base_be
-        for b, value in zip(box.bindings, values):
-            if b.noise:
-                value += b.noise * self._gauss()
-            if b.quantum:
-                value = round(value / b.quantum) * b.quantum
-            x = value * b.gain + b.bias
-            f = b.field
-            if not x >= f.raw_lo - 0.5 or not x < f.raw_hi + 0.5:
+        for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, noise, quantum), value in zip(box.plan, values):
+            if noise:
+                value += noise * self._gauss()
+            if quantum:
+                value = round(value / quantum) * quantum
+            x = value * gain + bias
+            if not lo_edge <= x < hi_edge:
                 if x != x:
-                    raise EpcHilError(f"cannot send {b.name} = {value} in {box.message.name}.{f.name} at t = {t:.6f} s")
-                x = min(max(x, f.raw_lo), f.raw_hi)
+                    raise _unsendable(box, values, t)
+                x = lo if x < lo else hi
                 self.clamped += 1
-            raw = math.floor(x + 0.5)
-            if f.big_endian:
-                be |= f.place(raw)
+            raw = (math.floor(x + 0.5) & mask) << shift
+            if big:
+                be |= raw
             else:
-                le |= f.place(raw)
-        payload = join(le, be, box.message.length)
+                le |= raw
+        length = box.message.length
+        payload = join(le, be, length) if box.big_endian else bytearray(le.to_bytes(length, "little"))
         e2e = box.message.e2e
         if e2e is not None:
+            box.counter = (box.counter + _COUNTER_STEP[settings.counter]) % e2e.modulus
             e2e.seal(payload, box.counter)
-            box.counter = (box.counter + _COUNTER_STEP[settings.counter_mode]) % e2e.modulus
             if settings.corrupt_crc:
                 payload[e2e.crc_byte] ^= 0xFF
         self.sent += 1
         return can.Message(timestamp=t, arbitration_id=box.arbitration_id, is_extended_id=box.message.is_extended,
-                           data=payload, is_fd=box.message.length > 8, check=False)
+                           data=payload, is_fd=length > 8, check=False)
+
+
+def _unsendable(box: Outbox, values, t: float) -> EpcHilError:
+    name, value, signal = next((b.name, v, b.field.name) for b, v in zip(box.bindings, values) if v != v)
+    return EpcHilError(f"cannot send {name} = {value} in {box.message.name}.{signal} at t = {t:.6f} s")

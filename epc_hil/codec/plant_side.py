@@ -19,15 +19,6 @@ _MAX_REQUESTS = 256  # control requests held between two pops; older ones are dr
 
 
 @dataclass(frozen=True)
-class CommandState:
-    """What ``PlantCodec.command`` knows beside the duties."""
-
-    timed_out: bool  # True also before the first valid command
-    t_arrival: float | None  # arrival of the newest valid command frame
-    timeouts: int  # timeout events so far, each counted once when it begins
-
-
-@dataclass(frozen=True)
 class ControlRequest:
     request: str  # a name of the control signal's value table: "Run", "Pause", "Reset", ...
     event_id: int
@@ -51,8 +42,14 @@ class PlantCodec:
                              for name, box in self.receiver.inboxes.items()}
         self._command_boxes = tuple(box for box in self.receiver.inboxes.values()
                                     if any(b in m.inputs for b in box.bindings))
-        self._sources = {name: [SIGNAL_NAMES.index(b.name) if b in m.signals else b.name for b in box.bindings]
-                         for name, box in self.transmitter.outboxes.items()}
+        # Per message: the signal indices it carries, or the status names (a message carries one kind).
+        self._sources = {}
+        for name, box in self.transmitter.outboxes.items():
+            carries_status = any(b in m.status for b in box.bindings)
+            if carries_status and not all(b in m.status for b in box.bindings):
+                raise EpcHilError(f"{m.mapping_path}: message {name!r} carries both sensor signals and status")
+            self._sources[name] = ([b.name if carries_status else SIGNAL_NAMES.index(b.name)
+                                    for b in box.bindings], carries_status)
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
         self._requests = m.choices.get("request", {})
         self._u = np.zeros(N_INPUTS)
@@ -74,6 +71,18 @@ class PlantCodec:
     def tx_settings(self) -> dict[str, TxSettings]:
         """Bus-fault hooks by message name, for every message this side sends."""
         return self.transmitter.settings
+
+    @property
+    def sent_messages(self) -> frozenset[str]:
+        return frozenset(self.transmitter.outboxes)
+
+    def message_of(self, frame: can.Message) -> str:
+        """The name of the message a frame of this side's was sent as ("" if none)."""
+        return self.transmitter.message_of(frame)
+
+    def apply_tx(self, settings: dict[str, dict]) -> None:
+        """Set every message's bus-fault hooks: defaults, then the entries of ``settings``."""
+        self.transmitter.apply(settings)
 
     def receive(self, msg: can.Message, t: float) -> None:
         """Take one frame from the bus at time ``t``; never raises, every frame is counted."""
@@ -99,17 +108,21 @@ class PlantCodec:
         self.requests.clear()
         return popped
 
-    def command(self, t: float) -> tuple[np.ndarray, CommandState]:
-        """The newest valid duties (4, in [0, 1]), or zeros once the command timeout has run out."""
+    @property
+    def t_command(self) -> float | None:
+        """Arrival time of the newest valid command frame (None before the first)."""
+        return max((box.t_last for box in self._command_boxes if box.t_last is not None), default=None)
+
+    def command(self, t: float) -> tuple[np.ndarray, bool]:
+        """The newest valid duties (4, in [0, 1]) and False; zeros and True once the command
+        timeout has run out, and before the first valid command. ``timeouts`` counts the events."""
         arrivals = [box.t_last for box in self._command_boxes]
-        newest = max((a for a in arrivals if a is not None), default=None)
         # Every command message must be fresh: a half-updated command set is no command.
         timed_out = None in arrivals or t - min(arrivals) > self.command_timeout
-        if timed_out and not self._timed_out and newest is not None:
+        if timed_out and not self._timed_out:
             self.timeouts += 1
         self._timed_out = timed_out
-        duties = np.zeros(N_INPUTS) if timed_out else self._u.copy()
-        return duties, CommandState(timed_out, newest, self.timeouts)
+        return (np.zeros(N_INPUTS) if timed_out else self._u.copy()), timed_out
 
     def frames_due(self, t: float, signals: np.ndarray, status: dict | None = None) -> list[can.Message]:
         """The sensor and status frames due at time ``t``, sealed with counter and CRC.
@@ -118,23 +131,27 @@ class PlantCodec:
         the runtime's entries of ``STATUS_NAMES`` (run_state as a number or a value-table
         name); the codec fills sim_time, cmd_timed_out, cmd_timeouts and protection_errors.
         """
+        due = self.transmitter.due(t)
+        if not due:
+            return []
         frames = []
-        values_of_status = None
-        for box in self.transmitter.due(t):
-            sources = self._sources[box.message.name]
-            if any(isinstance(s, str) for s in sources) and values_of_status is None:
-                values_of_status = self._status(t, status or {})
-            values = [signals[s] if isinstance(s, int) else values_of_status[s] for s in sources]
+        sensed = signals.tolist()  # plain floats: arithmetic on numpy scalars costs more
+        merged = None
+        for box in due:
+            sources, carries_status = self._sources[box.message.name]
+            if carries_status and merged is None:
+                merged = self._status(t, status or {})
+            values = [merged[s] for s in sources] if carries_status else [sensed[s] for s in sources]
             frame = self.transmitter.encode(box, values, t)
             if frame is not None:
                 frames.append(frame)
         return frames
 
     def _status(self, t: float, status: dict) -> dict:
-        merged = {"sim_time": t, "cmd_timed_out": float(self._timed_out), "cmd_timeouts": self.timeouts,
+        """The runtime's status over the codec's own figures and zeros for anything not given."""
+        merged = {"sim_time": t, "cmd_timed_out": self._timed_out, "cmd_timeouts": self.timeouts,
                   "protection_errors": self.protection_errors, "run_state": 0, "rt_factor": 0.0,
-                  "overruns": 0, "active_faults": 0}
-        merged.update(status)
+                  "overruns": 0, "active_faults": 0, **status}
         state = merged["run_state"]
         if isinstance(state, str):
             if state not in self._run_states:

@@ -1,0 +1,86 @@
+import pytest
+
+from epc_hil.codec.database import DEFAULT_DBC, DEFAULT_MAPPING, load
+from epc_hil.codec.plant_side import PlantCodec
+from epc_hil.errors import ConfigError
+from epc_hil.plant.state import INPUT_NAMES
+
+DEFAULT_TEXT = DEFAULT_MAPPING.read_text()
+
+
+def mapping_with(tmp_path, old: str, new: str):
+    assert old in DEFAULT_TEXT
+    path = tmp_path / "mapping.toml"
+    path.write_text(DEFAULT_TEXT.replace(old, new, 1))
+    return path
+
+
+def load_error(tmp_path, old: str, new: str) -> str:
+    path = mapping_with(tmp_path, old, new)
+    with pytest.raises(ConfigError) as info:
+        load(DEFAULT_DBC, path)
+    message = str(info.value)
+    assert str(path) in message
+    return message
+
+
+def test_default_matrix_maps_every_input_onto_the_valve_command():
+    matrix = load()
+    assert tuple(b.name for b in matrix.inputs) == INPUT_NAMES
+    assert {b.message for b in matrix.inputs} == {"EPC_ValveCmd"}
+    assert all(m.e2e is not None for m in matrix.messages.values())
+    assert matrix.command_timeout == 0.050
+
+
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ('p_ch = { message = "EPC_Chamber"', 'p_ch = { message = "EPC_Pressure"', ["[signals] p_ch", "EPC_Pressure"]),
+    ('signal = "P_CH"', 'signal = "P_CHAMBER"', ["[signals] p_ch", "P_CHAMBER", "EPC_Chamber"]),
+    ('signal = "X_PST", unit = "mm"', 'signal = "P_CH", unit = "bar"', ["[signals] x_pst", "EPC_Chamber.P_CH", "p_ch"]),
+    ('U_sup = {', 'U_supply = {', ["[signals] U_supply", "unknown"]),
+    ('md_se = {', 'md_xx = {', ["[inputs] md_xx", "unknown"]),
+    ('signal = "X_PST", unit = "mm"', 'signal = "X_PST", unit = "m"', ["[signals] x_pst", "'m'", "'mm'"]),
+    ('unit = "bar", scale = 1e-5 }', 'unit = "bar", scale = 0 }', ["[signals] p_ch", "scale"]),
+    ('crc = "Chamber_CRC"', 'crc = "Chamber_Counter"', ["[e2e] EPC_Chamber", "Chamber_Counter", "byte"]),
+    ('crc = "Chamber_CRC"', 'crc = "Chamber_Sum"', ["[e2e] EPC_Chamber", "Chamber_Sum"]),
+    ('command_timeout = 0.050', 'command_timeout = -1', ["command_timeout"]),
+    ('HOST = 0xF9', 'BRIDGE = 0xF9', ["BRIDGE"]),
+    ('[status]', '[statuses]', ["statuses", "unknown section"]),
+    ('md_sl = { message = "EPC_ValveCmd", signal = "MD_SL", unit = "%", scale = 100.0 }', '',
+     ["[inputs]", "md_sl", "not mapped"]),
+    ('unit = "%", scale = 100.0 }', 'unit = "%", scale = 100.0, noise = 0.01 }', ["[inputs] md_sl", "noise"]),
+])
+def test_mapping_that_does_not_fit_the_dbc_is_rejected_naming_key_message_and_signal(tmp_path, old, new, words):
+    message = load_error(tmp_path, old, new)
+    for word in words:
+        assert word in message
+
+
+def test_plant_variable_mapped_twice_is_rejected(tmp_path):
+    message = load_error(tmp_path, "[signals]", '[signals]\np_ch = { message = "EPC_Supply", signal = "P_SUP" }')
+    assert "line" in message  # TOML refuses the second p_ch and says where
+
+
+def test_message_carrying_commands_and_sensor_values_is_rejected(tmp_path):
+    message = load_error(tmp_path, 'u_term_sl = { message = "EPC_Voltages", signal = "U_TERM_SL", unit = "V" }',
+                         'u_term_sl = { message = "EPC_Control", signal = "EventId" }')
+    assert "EPC_Control" in message
+
+
+def test_missing_files_are_named(tmp_path):
+    with pytest.raises(ConfigError, match="nothere.dbc"):
+        load(tmp_path / "nothere.dbc")
+    with pytest.raises(ConfigError, match="nothere.toml"):
+        load(None, tmp_path / "nothere.toml")
+    broken = tmp_path / "broken.dbc"
+    broken.write_text("BO_ this is not a DBC")
+    with pytest.raises(ConfigError, match="broken.dbc"):
+        load(broken)
+
+
+def test_source_addresses_of_the_mapping_go_into_sent_identifiers(tmp_path):
+    path = mapping_with(tmp_path, "EPC = 0x8C", "EPC = 0x8D")
+    codec = PlantCodec(load(DEFAULT_DBC, path))
+    assert all(box.arbitration_id & 0xFF == 0x8D for box in codec.transmitter.outboxes.values())
+    assert codec.transmitter.outboxes["EPC_Chamber"].arbitration_id == 0x0CFF208D
