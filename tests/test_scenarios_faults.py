@@ -13,7 +13,7 @@ P_BASE = load_params().p
 
 
 def context(**kw):
-    return FaultContext(d=D_NOMINAL.copy(), p=P_BASE.copy(), p_base=P_BASE, **kw)
+    return FaultContext(d=D_NOMINAL.copy(), p=P_BASE.copy(), p_base=P_BASE, message_of=lambda f: f.name, **kw)
 
 
 def at(valve, field):

@@ -84,14 +84,15 @@ class ScenarioRun:
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
         """Reset the plant to the scenario's initial state and disturbances; check every fault
-        against the plant's parameters and the codec's messages before the first period."""
+        against the plant's parameters and the codec's messages before the first period.
+        ``codec`` offers ``command(t)``, ``sent_messages``, ``message_of(frame)`` and
+        ``apply_tx(settings)`` as ``epc_hil.codec.plant_side.PlantCodec`` does."""
         self.stepper, self.codec = stepper, codec
         stepper.reset(initial_state(self.scenario.start, stepper.p), 0.0)
         d[:] = self.scenario.start.d
         self.d_base = d.copy()
-        self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(),
-                                messages=frozenset(getattr(codec, "sent_messages", ())),
-                                message_of=getattr(codec, "message_of", lambda frame: ""))
+        self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(), messages=codec.sent_messages,
+                                message_of=codec.message_of)
         for event in self.scenario.events:
             if event.kind is not None:
                 try:
@@ -115,9 +116,7 @@ class ScenarioRun:
         ctx.tx.clear()
         for a in self.active:
             a.fault.model(ctx, t)
-        apply_tx = getattr(self.codec, "apply_tx", None)
-        if apply_tx is not None:
-            apply_tx(ctx.tx)
+        self.codec.apply_tx(ctx.tx)
 
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``

@@ -39,15 +39,15 @@ class FaultParamError(ValueError):
 class FaultContext:
     """What faults act on: the disturbances ``d`` and the live parameters ``p`` (indexed as
     ``epc_hil.plant.params`` lays them out; ``p_base`` holds the fault-free values); ``tx``
-    maps a message name to the transmit settings the codec applies to it this period
-    (``counter``: normal, freeze or skip; ``corrupt_crc``; ``enabled``); ``message_of(frame)``
-    names a frame's message."""
+    maps a message name to the transmit settings the codec applies to it this period (fields
+    of ``epc_hil.codec.frames.TxSettings``: ``counter`` normal, freeze or skip;
+    ``corrupt_crc``; ``enabled``); ``message_of(frame)`` names a frame's message."""
 
     d: np.ndarray
     p: np.ndarray
     p_base: np.ndarray
     messages: frozenset[str] = frozenset()
-    message_of: Callable[[object], str] = lambda frame: getattr(frame, "name", "")
+    message_of: Callable[[object], str] = lambda frame: ""
     tx: dict[str, dict] = field(default_factory=dict)
     released: list = field(default_factory=list)  # delayed frames freed when their fault clears
 

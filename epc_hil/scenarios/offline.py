@@ -18,26 +18,37 @@ from epc_hil.scenarios.report import Outcome
 
 
 class ScriptedCommands:
-    """The ECU's part in an offline run: duty steps held until the next one (zeros before the
-    first). Offers ``command(t)`` as the codec does."""
+    """The ECU's part in an offline run, in the codec's place: duty steps held until the next
+    one (zeros before the first). There is no bus: the messages are those the emulator would
+    send (so that bus faults are checked against them), no frame is ever one of them, and the
+    transmit settings go nowhere."""
 
-    def __init__(self, steps):
+    def __init__(self, steps, sent_messages: frozenset[str]):
         self.times = [at for at, _ in steps]
         self.duties = [u for _, u in steps]
         self.off = np.zeros(N_INPUTS)
+        self.sent_messages = sent_messages
 
     def command(self, t: float) -> tuple[np.ndarray, bool]:
         k = bisect.bisect_right(self.times, t + 1e-9)
         return (self.duties[k - 1] if k else self.off), False
 
+    def message_of(self, frame) -> str:
+        return ""
 
-def run_offline(scenario: Scenario, stepper, on_event=None, on_period=None) -> Outcome:
-    """Run ``scenario`` on ``stepper`` for its duration at its period; ``on_period(t, x, u, d,
-    sensed)`` sees every boundary (a trace writer, say). A plant leaving its domain ends the run
-    with the error in the outcome, the expectations decided at that time."""
+    def apply_tx(self, settings: dict[str, dict]) -> None:
+        pass
+
+
+def run_offline(scenario: Scenario, stepper, sent_messages: frozenset[str], on_event=None,
+                on_period=None) -> Outcome:
+    """Run ``scenario`` on ``stepper`` for its duration at its period; ``sent_messages`` are
+    the messages of the emulator's CAN matrix; ``on_period(t, x, u, d, sensed)`` sees every
+    boundary (a trace writer, say). A plant leaving its domain ends the run with the error in
+    the outcome, the expectations decided at that time."""
     run = ScenarioRun(scenario, on_event)
     d = D_NOMINAL.copy()
-    run.start(stepper, ScriptedCommands(scenario.commands), d)
+    run.start(stepper, ScriptedCommands(scenario.commands, sent_messages), d)
     n = round(scenario.duration / scenario.period)
     error = None
     try:
