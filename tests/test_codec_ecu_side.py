@@ -14,6 +14,7 @@ def test_sensor_values_travel_plant_to_ecu_in_si_within_the_signal_resolution():
     resolution = {"p_ch": 100.0, "p_sup": 100.0, "x_pst": 1e-6, "T_ch": 0.01, "U_sup": 0.001,
                   **{f"i_{v}": 0.001 for v in ("sl", "bl", "se", "be")},
                   **{f"u_term_{v}": 0.025 for v in ("sl", "bl", "se", "be")}}
+    sent = 0
     for k in range(50):
         s = np.zeros(N_SIGNALS)
         s[SIGNAL_NAMES.index("p_ch")] = rng.uniform(1e5, 12e5)
@@ -24,13 +25,15 @@ def test_sensor_values_travel_plant_to_ecu_in_si_within_the_signal_resolution():
         for v in ("sl", "bl", "se", "be"):
             s[SIGNAL_NAMES.index(f"i_{v}")] = rng.uniform(0, 4)
             s[SIGNAL_NAMES.index(f"u_term_{v}")] = rng.uniform(-60, 40)
-        t = k * 0.1  # every message is due
-        for f in plant.frames_due(t, s, {}):
-            assert ecu.receive(f, t)
+        t = k * 0.1
+        for period in range(10):  # every message falls due once in these 10 ms
+            for f in plant.frames_due(t + period * 1e-3, s, {}):
+                assert ecu.receive(f, t)
+                sent += 1
         for name, step in resolution.items():
             assert abs(ecu.value(name) - s[SIGNAL_NAMES.index(name)]) <= step / 2 + 1e-9 * abs(s[SIGNAL_NAMES.index(name)]), name
         assert ecu.signal_time[SIGNAL_NAMES.index("p_ch")] == t
-    assert ecu.counts["ok"] == 50 * 6 and ecu.protection_errors == 0
+    assert ecu.counts["ok"] == sent and ecu.protection_errors == 0
 
 
 def test_unmapped_signals_stay_unknown():

@@ -172,10 +172,19 @@ def test_sensor_frames_go_out_at_their_cycle_times_with_advancing_counters(pair)
 
 def test_late_calls_send_each_frame_once_instead_of_bursting(pair):
     plant, _ = pair
-    assert len(plant.frames_due(0.0, signals(), {})) == 6
+    assert [plant.message_of(f) for f in plant.frames_due(0.0, signals(), {})] == ["EPC_Chamber"]
     assert plant.frames_due(0.0004, signals(), {}) == []
-    late = plant.frames_due(0.0473, signals(), {})  # 47 ms late: one frame of each 5 and 10 ms message
-    assert sorted(f.arbitration_id for f in late) == sorted([0x0CFF208C, 0x10FF218C, 0x10FF228C])
+    late = plant.frames_due(0.0473, signals(), {})  # 47 ms late: one frame of each message
+    assert sorted(plant.message_of(f) for f in late) == sorted(plant.sent_messages)
+    assert plant.frames_due(0.0474, signals(), {}) == []
+    assert [plant.message_of(f) for f in plant.frames_due(0.050, signals(), {})] == ["EPC_Chamber"]
+
+
+def test_start_delays_stagger_the_frames_so_no_millisecond_carries_two(pair):
+    plant, _ = pair
+    per_period = [len(plant.frames_due(k * PERIOD, signals(), {})) for k in range(1000)]
+    assert max(per_period) == 1
+    assert sum(per_period) == 200 + 100 + 100 + 10 + 10 + 10
 
 
 def test_status_frame_carries_runtime_figures_and_codec_figures(pair):

@@ -43,6 +43,7 @@ class Message:
     is_extended: bool
     length: int
     cycle_time: float | None  # s; None for frames sent on event
+    phase: float  # s, GenMsgStartDelayTime: first frame at phase, then every cycle_time
     sender: str | None
     fields: tuple[Field, ...]  # every signal of the frame, mapped or not
     e2e: Protection | None
@@ -163,8 +164,10 @@ class _Loader:
         for m in self.db.messages:
             fields = tuple(Field.from_signal(s, m.length) for s in m.signals)
             cycle = m.cycle_time / 1000.0 if m.cycle_time else None
+            start_delay = m.dbc.attributes.get("GenMsgStartDelayTime") if m.dbc else None
+            phase = start_delay.value / 1000.0 if start_delay is not None else 0.0
             sender = m.senders[0] if m.senders else None
-            messages[m.name] = Message(m.name, m.frame_id, m.is_extended_frame, m.length, cycle, sender,
+            messages[m.name] = Message(m.name, m.frame_id, m.is_extended_frame, m.length, cycle, phase, sender,
                                        fields, protections.get(m.name))
         matrix = Matrix(
             messages=messages,

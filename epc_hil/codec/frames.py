@@ -189,11 +189,14 @@ class Transmitter:
             vars(box.settings).update(vars(fresh))  # in place: holders of the object see it
 
     def due(self, t: float) -> list[Outbox]:
-        """The cyclic messages whose next slot has come at time ``t`` (at most one frame each)."""
+        """The cyclic messages whose next slot has come at time ``t`` (at most one frame each).
+
+        Slots lie on a fixed grid (phase + k * cycle), so late calls neither drift nor burst.
+        """
         due = []
         for box in self._cyclic:
-            slot = math.floor((t + _SLOT_EPS) / box.message.cycle_time)
-            if slot != box.slot:
+            slot = math.floor((t - box.message.phase + _SLOT_EPS) / box.message.cycle_time)
+            if slot != box.slot and slot >= 0:
                 box.slot = slot
                 due.append(box)
         return due
