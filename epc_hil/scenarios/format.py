@@ -171,7 +171,7 @@ def _start(r: _Reader, data) -> Start:
     from epc_hil.plant.cases import INITIAL_STATES
 
     r.table(data, "start", {"case", "states", "disturbances"})
-    case = r.string(data, "case", "start.", default="disengaged")
+    case = r.string(data, "case", "start.", default="engaged")
     if case not in INITIAL_STATES:
         r.fail("start.case", f"{case!r} is not a named initial state ({', '.join(INITIAL_STATES)})")
     states = r.table(data.get("states", {}), "start.states", set(STATE_NAMES))
