@@ -65,9 +65,6 @@ class Binding:
     quantum: float  # SI step of the sensor, 0 for none
     noise: float  # SI standard deviation, 0 for none
 
-    def to_si(self, raw: int) -> float:
-        return (raw - self.bias) / self.gain
-
 
 @dataclass(frozen=True)
 class Matrix:
@@ -205,7 +202,7 @@ class _Loader:
         for name, entry in self.table(key).items():
             where = f"[{key}] {name}"
             if name not in _SECTIONS[key]:
-                raise self.fail(where, f"unknown {key[:-1] if key != 'status' else key} name (known: {', '.join(_SECTIONS[key])})")
+                raise self.fail(where, f"unknown name for [{key}] (known: {', '.join(_SECTIONS[key])})")
             bindings.append(self.binding(where, key, name, entry))
         return tuple(bindings)
 

@@ -59,20 +59,6 @@ class Field:
         """``raw`` placed in its payload integer (two's complement when signed)."""
         return (raw & self.mask) << self.shift
 
-    def take(self, le: int, be: int) -> int:
-        """The raw value of this field from the payload read both ways."""
-        raw = ((be if self.big_endian else le) >> self.shift) & self.mask
-        if self.signed and raw > (self.mask >> 1):
-            raw -= self.mask + 1
-        return raw
-
-    def value(self, raw: int) -> float:
-        return raw * self.factor + self.offset
-
-    def to_raw(self, value: float) -> int:
-        """Nearest raw count of a DBC value, without limits."""
-        return math.floor((value - self.offset) / self.factor + 0.5)
-
 
 def join(le: int, be: int, length: int) -> bytearray:
     """The payload whose little-endian reading holds ``le`` and big-endian reading ``be``."""
