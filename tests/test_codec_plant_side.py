@@ -286,3 +286,14 @@ def test_reset_forgets_command_and_counters_but_keeps_fault_settings(pair):
     plant.receive(command(fresh), 0.01)  # counter 0 again: accepted after the reset
     assert plant.counts["ok"] == 2
     assert plant.tx_settings["EPC_Chamber"].enabled is False
+
+
+def test_receiver_tells_the_verdict_and_message_of_the_latest_frame(pair):
+    plant, ecu = pair
+    plant.receive(command(ecu), 0.0)
+    assert (plant.receiver.last_outcome, plant.receiver.last_message) == ("ok", "EPC_ValveCmd")
+    plant.receive(command(ecu), 0.005)
+    plant.receive(can.Message(arbitration_id=0x0CFF1003, is_extended_id=True, data=bytes(8)), 0.01)
+    assert (plant.receiver.last_outcome, plant.receiver.last_message) == ("crc_error", "EPC_ValveCmd")
+    plant.receive(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=bytes(8)), 0.02)
+    assert (plant.receiver.last_outcome, plant.receiver.last_message) == ("unknown_id", None)

@@ -58,6 +58,9 @@ class Receiver:
 
     def __init__(self, matrix: Matrix, bindings: tuple[Binding, ...], own_address: int | None):
         self.counts = dict.fromkeys(OUTCOMES, 0)
+        # The verdict on the latest frame, and its message if it is one this side listens to.
+        self.last_outcome: str | None = None
+        self.last_message: str | None = None
         self.inboxes = {m.name: Inbox(m, tuple(b for b in bindings if b.message == m.name))
                         for m in matrix.messages_of(bindings)}
         self._match_pgn = matrix.match_pgn
@@ -87,11 +90,13 @@ class Receiver:
 
     def receive(self, msg: can.Message, t: float) -> tuple[Inbox, list[float]] | None:
         """The inbox and SI values (in ``inbox.bindings`` order) of a frame that passes, else None."""
+        self.last_message = None
         if msg.is_error_frame or msg.is_remote_frame:
             return self._count(NOT_DATA)
         box = self._find(msg)
         if not isinstance(box, Inbox):
             return self._count(box or UNKNOWN_ID)
+        self.last_message = box.message.name
         data = msg.data
         if data is None or len(data) != box.message.length:
             return self._count(WRONG_LENGTH)
@@ -115,12 +120,12 @@ class Receiver:
                 raw, outcome = min(max(raw, lo), hi), CLAMPED
             values.append((raw - bias) / gain)
         box.t_last = t
-        self.counts[outcome] += 1
+        self._count(outcome)
         return box, values
 
     def _count(self, outcome: str) -> None:
         self.counts[outcome] += 1
-        return None
+        self.last_outcome = outcome
 
 
 @dataclass
