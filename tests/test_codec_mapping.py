@@ -47,6 +47,7 @@ def test_default_matrix_maps_every_input_onto_the_valve_command():
     ('command_timeout = 0.050', 'command_timeout = -1', ["command_timeout"]),
     ('HOST = 0xF9', 'BRIDGE = 0xF9', ["BRIDGE"]),
     ('[status]', '[statuses]', ["statuses", "unknown section"]),
+    ('match_pgn = true', 'match_pgn = "yes"', ["[j1939] match_pgn"]),
     ('md_sl = { message = "EPC_ValveCmd", signal = "MD_SL", unit = "%", scale = 100.0 }', '',
      ["[inputs]", "md_sl", "not mapped"]),
     ('unit = "%", scale = 100.0 }', 'unit = "%", scale = 100.0, noise = 0.01 }', ["[inputs] md_sl", "noise"]),
@@ -84,3 +85,12 @@ def test_source_addresses_of_the_mapping_go_into_sent_identifiers(tmp_path):
     codec = PlantCodec(load(DEFAULT_DBC, path))
     assert all(box.arbitration_id & 0xFF == 0x8D for box in codec.transmitter.outboxes.values())
     assert codec.transmitter.outboxes["EPC_Chamber"].arbitration_id == 0x0CFF208D
+
+
+def test_pgn_matching_refuses_a_dbc_where_two_messages_share_a_pgn(tmp_path):
+    dbc = tmp_path / "two_tcus.dbc"
+    text = DEFAULT_DBC.read_text()
+    second = 'BO_ 2365526020 EPC_ValveCmd2: 8 TCU\n SG_ Spare : 0|8@1+ (1,0) [0|255] "" EPC\n\n'
+    dbc.write_text(text.replace("BO_ 2365530252 EPC_Chamber", second + "BO_ 2365530252 EPC_Chamber", 1))
+    with pytest.raises(ConfigError, match="EPC_ValveCmd and EPC_ValveCmd2 share PGN 0xFF10"):
+        load(dbc, DEFAULT_MAPPING)

@@ -172,7 +172,7 @@ class _Loader:
             signals=sections["signals"], status=sections["status"], control=sections["control"],
             choices=self.choices(sections["status"] + sections["control"]),
             command_timeout=self.command_timeout(),
-            match_pgn=bool(self.table("j1939").get("match_pgn", False)),
+            match_pgn=self.match_pgn(),
             addresses=self.addresses(),
             dbc_path=self.dbc_path, mapping_path=self.path,
         )
@@ -270,6 +270,21 @@ class _Loader:
         if timeout <= 0.0:
             raise self.fail("[codec] command_timeout", f"must be positive, not {timeout}")
         return timeout
+
+    def match_pgn(self) -> bool:
+        match = self.table("j1939").get("match_pgn", False)
+        if not isinstance(match, bool):
+            raise self.fail("[j1939] match_pgn", f"must be true or false, not {match!r}")
+        if match:
+            seen = {}
+            for m in self.db.messages:
+                if m.is_extended_frame:
+                    pgn = j1939_pgn(m.frame_id)[0]
+                    if pgn in seen:
+                        raise self.fail("[j1939] match_pgn", f"messages {seen[pgn]} and {m.name} share PGN 0x{pgn:04X} "
+                                                             f"in {self.dbc_path}, so they cannot be told apart by PGN")
+                    seen[pgn] = m.name
+        return match
 
     def addresses(self) -> dict[str, int]:
         j1939 = self.table("j1939")
