@@ -63,10 +63,34 @@ def test_plant_variable_mapped_twice_is_rejected(tmp_path):
     assert "line" in message  # TOML refuses the second p_ch and says where
 
 
+def moved(tmp_path, removed: str, old: str, new: str):
+    """The default mapping without the ``removed`` line and with ``old`` replaced by ``new``."""
+    assert removed in DEFAULT_TEXT and old in DEFAULT_TEXT
+    path = tmp_path / "mapping.toml"
+    path.write_text(DEFAULT_TEXT.replace(removed, "").replace(old, new))
+    with pytest.raises(ConfigError) as info:
+        load(DEFAULT_DBC, path)
+    return str(info.value)
+
+
 def test_message_carrying_commands_and_sensor_values_is_rejected(tmp_path):
-    message = load_error(tmp_path, 'u_term_sl = { message = "EPC_Voltages", signal = "U_TERM_SL", unit = "V" }',
-                         'u_term_sl = { message = "EPC_Control", signal = "EventId" }')
-    assert "EPC_Control" in message
+    message = moved(tmp_path, 'event_id = { message = "EPC_Control", signal = "EventId" }',
+                    'u_term_sl = { message = "EPC_Voltages", signal = "U_TERM_SL", unit = "V" }',
+                    'u_term_sl = { message = "EPC_Control", signal = "EventId" }')
+    assert "[signals] u_term_sl" in message and "EPC_Control" in message and "[control]" in message
+
+
+def test_message_carrying_sensor_values_and_status_is_rejected(tmp_path):
+    message = moved(tmp_path, 'T_ch = { message = "EPC_Chamber", signal = "T_CH", unit = "degC", offset = -273.15 }',
+                    'overruns = { message = "EPC_Diag", signal = "OverrunCount" }',
+                    'overruns = { message = "EPC_Chamber", signal = "T_CH" }')
+    assert "[status] overruns" in message and "EPC_Chamber" in message and "[signals]" in message
+
+
+def test_e2e_counter_or_crc_cannot_carry_a_plant_variable(tmp_path):
+    message = load_error(tmp_path, 'overruns = { message = "EPC_Diag", signal = "OverrunCount" }',
+                         'overruns = { message = "EPC_Diag", signal = "Diag_Counter" }')
+    assert "[status] overruns" in message and "EPC_Diag.Diag_Counter" in message and "e2e" in message
 
 
 def test_missing_files_are_named(tmp_path):

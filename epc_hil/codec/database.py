@@ -153,6 +153,9 @@ class _Loader:
         if unknown:
             raise self.fail(f"[{sorted(unknown)[0]}]", f"unknown section (known: codec, j1939, e2e, {', '.join(_SECTIONS)})")
         protections = {name: self.protection(name, entry) for name, entry in self.table("e2e").items()}
+        for name, entry in self.table("e2e").items():
+            self.carried[(name, entry["counter"])] = "[e2e] counter"
+            self.carried[(name, entry["crc"])] = "[e2e] CRC"
         sections = {key: self.section(key) for key in _SECTIONS}
         missing = [n for n in INPUT_NAMES if n not in {b.name for b in sections["inputs"]}]
         if missing:
@@ -300,11 +303,14 @@ class _Loader:
         return dict(addresses)
 
     def check_directions(self, matrix: Matrix) -> None:
-        """A message goes one way: to the emulator (inputs, control) or from it (signals, status)."""
-        to_emulator = {b.message for b in matrix.inputs + matrix.control}
-        for b in matrix.signals + matrix.status:
-            if b.message in to_emulator:
-                raise self.fail(f"{b.name}", f"message {b.message!r} carries both commands and sensor values")
+        """A message carries one kind: inputs, control, sensor signals or status."""
+        kinds = {}
+        for section in ("inputs", "control", "signals", "status"):
+            for b in getattr(matrix, section):
+                other = kinds.setdefault(b.message, section)
+                if other != section:
+                    raise self.fail(f"[{section}] {b.name}", f"message {b.message!r} already carries [{other}] entries; "
+                                                             "a message carries one kind")
         for m in matrix.messages_of(matrix.inputs, matrix.signals, matrix.status):
             if m.cycle_time is None:
                 raise self.fail(m.name, f"message {m.name!r} has no GenMsgCycleTime in {self.dbc_path}")

@@ -42,12 +42,11 @@ class PlantCodec:
                              for name, box in self.receiver.inboxes.items()}
         self._command_boxes = tuple(box for box in self.receiver.inboxes.values()
                                     if any(b in m.inputs for b in box.bindings))
-        # Per message: the signal indices it carries, or the status names (a message carries one kind).
+        # Per message: the signal indices it carries, or the status names (the loader made
+        # sure a message carries one kind only).
         self._sources = {}
         for name, box in self.transmitter.outboxes.items():
-            carries_status = any(b in m.status for b in box.bindings)
-            if carries_status and not all(b in m.status for b in box.bindings):
-                raise EpcHilError(f"{m.mapping_path}: message {name!r} carries both sensor signals and status")
+            carries_status = box.bindings[0] in m.status
             self._sources[name] = ([b.name if carries_status else SIGNAL_NAMES.index(b.name)
                                     for b in box.bindings], carries_status)
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
