@@ -153,9 +153,6 @@ class _Loader:
         if unknown:
             raise self.fail(f"[{sorted(unknown)[0]}]", f"unknown section (known: codec, j1939, e2e, {', '.join(_SECTIONS)})")
         protections = {name: self.protection(name, entry) for name, entry in self.table("e2e").items()}
-        for name, entry in self.table("e2e").items():
-            self.carried[(name, entry["counter"])] = "[e2e] counter"
-            self.carried[(name, entry["crc"])] = "[e2e] CRC"
         sections = {key: self.section(key) for key in _SECTIONS}
         missing = [n for n in INPUT_NAMES if n not in {b.name for b in sections["inputs"]}]
         if missing:
@@ -255,6 +252,8 @@ class _Loader:
         data_id = entry["data_id"]
         if isinstance(data_id, bool) or not isinstance(data_id, int) or not 0 <= data_id <= 0xFFFF:
             raise self.fail(where, f"data_id must be an integer 0..0xFFFF, not {data_id!r}")
+        self.carried[(message.name, counter.name)] = "[e2e] counter"
+        self.carried[(message.name, crc.name)] = "[e2e] CRC"
         return Protection(data_id, crc.start // 8, shift // 8, shift % 8, counter.length)
 
     def choices(self, bindings) -> dict[str, dict[int, str]]:
@@ -294,6 +293,8 @@ class _Loader:
         if extra := set(j1939) - {"match_pgn", "addresses"}:
             raise self.fail("[j1939]", f"unknown key {sorted(extra)[0]!r}")
         addresses = j1939.get("addresses", {})
+        if not isinstance(addresses, dict):
+            raise self.fail("[j1939.addresses]", "must be a table of node = address")
         nodes = {n.name for n in self.db.nodes}
         for node, address in addresses.items():
             if node not in nodes:
