@@ -125,3 +125,17 @@ def test_eventually_needs_a_deadline_and_one_kind_per_expectation():
 
 def test_commands_must_come_in_time_order():
     fails(minimal(commands=[{"at": 0.2, "md_sl": 1.0}, {"at": 0.1, "md_sl": 0.0}]), "commands[1].at", "does not come after")
+
+
+def test_an_ecu_section_is_the_reference_ecus_program():
+    s = parse_scenario(minimal(ecu={"step": [{"at": 0.05, "setpoint_mm": 12.0}, {"at": 0.5, "shift": True}],
+                                    "shift": {"x_kiss_mm": 6.0}}), FILE)
+    steps, shift = s.ecu
+    assert [(st.at, st.x_set) for st in steps] == [(0.05, pytest.approx(0.012)), (0.5, None)]
+    assert shift.x_kiss == pytest.approx(0.006)
+
+
+def test_a_bad_ecu_program_is_named():
+    with pytest.raises(ConfigError, match=r"test.toml: ecu: step\[0\].setpoint_mm must be >= 0"):
+        parse_scenario(minimal(ecu={"step": [{"at": 0.0, "setpoint_mm": -1.0}]}), FILE)
+    fails(minimal(ecu={"step": [{"at": 0.0, "setpoint_mm": 1.0}]}, commands=[{"at": 0.0}]), "ecu", "no [[commands]]")

@@ -53,6 +53,12 @@ def load_profile(path: str | Path) -> tuple[list[Step], ShiftParams]:
         doc = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: {exc}") from None
+    return parse_profile(path, doc)
+
+
+def parse_profile(path: str | Path, doc: dict) -> tuple[list[Step], ShiftParams]:
+    """A profile already read from TOML (a scenario file's ``[ecu]`` table, say)."""
+    path = Path(path)
     unknown = set(doc) - {"shift", "step"}
     if unknown:
         raise ConfigError(f"{path}: unknown key {sorted(unknown)[0]!r} (known: shift, step)")

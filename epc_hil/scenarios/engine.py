@@ -61,6 +61,16 @@ def initial_state(start: Start, p: np.ndarray) -> np.ndarray:
     return x
 
 
+def check_faults(scenario: Scenario, ctx: FaultContext) -> None:
+    """Check every fault of ``scenario`` against the plant's parameters and the bus's messages."""
+    for event in scenario.events:
+        if event.kind is not None:
+            try:
+                event.make_fault().validate(ctx)
+            except FaultParamError as exc:
+                raise ConfigError(f"{scenario.path}: {event.key}.{exc.key}: {exc}") from None
+
+
 @dataclass
 class _Active:
     event: Event
@@ -93,12 +103,7 @@ class ScenarioRun:
         self.d_base = d.copy()
         self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(), messages=codec.sent_messages,
                                 message_of=codec.message_of)
-        for event in self.scenario.events:
-            if event.kind is not None:
-                try:
-                    event.make_fault().validate(self.ctx)
-                except FaultParamError as exc:
-                    raise ConfigError(f"{self.scenario.path}: {event.key}.{exc.key}: {exc}") from None
+        check_faults(self.scenario, self.ctx)
 
     # -- 1. the period boundary ----------------------------------------------------------
 

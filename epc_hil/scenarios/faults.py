@@ -87,9 +87,14 @@ class Param:
         return value if integral else float(value)
 
     def describe(self) -> str:
-        default = "" if self.default is REQUIRED else f", default {self.default!r}"
         unit = f" [{self.unit}]" if self.unit else ""
-        return f"{self.doc}{unit}{default}"
+        limits = ""
+        if math.isfinite(self.lo) or math.isfinite(self.hi):
+            lo = f"{'(' if self.lo_open or not math.isfinite(self.lo) else '['}{self.lo:g}"
+            hi = f"{self.hi:g}{')' if self.hi_open or not math.isfinite(self.hi) else ']'}"
+            limits = f", in {lo}, {hi}"
+        default = "" if self.default in (REQUIRED, None) else f", default {self.default!r}"
+        return f"{self.doc}{unit}{limits}{default}"
 
 
 class Fault:

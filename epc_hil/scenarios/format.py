@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from epc_hil.ecu.program import Step, parse_profile
+from epc_hil.ecu.shift import ShiftParams
 from epc_hil.errors import ConfigError
 from epc_hil.plant.state import D_NOMINAL, DIST_NAMES, INPUT_NAMES, STATE_NAMES
 from epc_hil.scenarios.conditions import Condition, ConditionError, compile_condition
@@ -76,7 +78,7 @@ class Scenario:
     commands: tuple[tuple[float, np.ndarray], ...]  # (time, duties) steps, duties held
     events: tuple[Event, ...]
     expectations: tuple[Expectation, ...]
-    ecu: dict | None  # reference-ECU set-points for closed-loop runs, checked by its runner
+    ecu: tuple[list[Step], ShiftParams] | None  # the reference ECU's program: a closed-loop run
 
     @property
     def groups(self) -> tuple[str, ...]:
@@ -150,8 +152,12 @@ def parse_scenario(data: dict, path: Path) -> Scenario:
     if period > duration:
         r.fail("period", f"{period!r} s is longer than the duration ({duration!r} s)")
     ecu = data.get("ecu")
-    if ecu is not None and not isinstance(ecu, dict):
-        r.fail("ecu", "must be a table")
+    if ecu is not None:
+        if not isinstance(ecu, dict):
+            r.fail("ecu", "must be a table")
+        if "commands" in data:
+            r.fail("ecu", "the reference ECU plays the ECU's part: no [[commands]] beside it")
+        ecu = parse_profile(f"{path}: ecu", ecu)
     events = _events(r, data, duration)
     return Scenario(
         path=path,

@@ -1,0 +1,80 @@
+"""``epc-hil scenarios``: list, check and run fault scenario files (docs/scenarios.md)."""
+
+import sys
+
+from epc_hil.plant.params import load_params
+from epc_hil.scenarios.faults import FAULTS, GROUPS, REQUIRED
+from epc_hil.scenarios.format import load_scenario
+from epc_hil.scenarios.runner import check, offline_stepper, run_files, scenario_files, sent_messages, timeline
+
+
+def add_subparser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "scenarios", help="list, check and run fault scenario files",
+        description="Fault scenarios: scripted faults on a timeline, and verdicts on what the ECU "
+        "does about them. The format is described in docs/scenarios.md.")
+    commands = parser.add_subparsers(title="scenario commands", dest="scenario_command", metavar="ACTION",
+                                     required=True)
+
+    listing = commands.add_parser("list", help="the scenario files of a directory, or the fault library")
+    listing.add_argument("paths", nargs="*", metavar="PATH", help="files or directories (default: scenarios/)")
+    listing.add_argument("--faults", action="store_true", help="list the fault library with its parameters")
+    listing.set_defaults(func=_list)
+
+    checking = commands.add_parser("check", help="validate scenario files without running them")
+    checking.add_argument("paths", nargs="+", metavar="FILE")
+    _plant_and_bus(checking)
+    checking.set_defaults(func=_check)
+
+    running = commands.add_parser("run", help="run scenario files offline on the virtual clock")
+    running.add_argument("paths", nargs="*", metavar="FILE", help="files or directories (default: scenarios/)")
+    add_report_arguments(running)
+    _plant_and_bus(running)
+    running.set_defaults(func=_run)
+
+
+def add_report_arguments(parser) -> None:
+    """The report options of every command that runs a scenario."""
+    parser.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
+    parser.add_argument("--junit", metavar="FILE", help="write the verdicts as JUnit XML")
+
+
+def _plant_and_bus(parser) -> None:
+    parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
+    parser.add_argument("--dbc", help="CAN matrix the bus faults name messages of (default: dbc/epc.dbc)")
+    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+
+
+def _list(args) -> int:
+    if args.faults:
+        for group in GROUPS:
+            for kind in (k for k in FAULTS.values() if k.group == group):
+                print(f"{kind.name}: {kind.doc}")
+                for key, param in kind.params.items():
+                    need = "required" if param.default is REQUIRED else "optional"
+                    print(f"    {key} ({need}): {param.describe()}")
+        return 0
+    for path in scenario_files(args.paths):
+        s = load_scenario(path)
+        print(f"{path}\n    {s.name}: {s.description}\n    {s.duration:g} s, faults: "
+              f"{', '.join(s.groups) or 'none'}, {len(s.expectations)} expectations")
+    return 0
+
+
+def _check(args) -> int:
+    p, messages = load_params(overrides=args.params).p, sent_messages(args.dbc, args.mapping)
+    for path in args.paths:
+        s = check(path, p, messages)
+        print(f"{path}: OK: {s.name}, {s.duration:g} s, {len(s.events)} events, {len(s.expectations)} expectations")
+        print("\n".join(timeline(s)))
+    return 0
+
+
+def _run(args) -> int:
+    params = load_params(overrides=args.params)
+    outcomes = run_files(args.paths, lambda: offline_stepper(params), sent_messages(args.dbc, args.mapping),
+                         args.json, args.junit)
+    failed = [o.scenario.name for o in outcomes if not o.passed]
+    if failed:
+        print(f"failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0

@@ -1,0 +1,79 @@
+"""Running scenario files offline, and the checks and listings the command line offers."""
+
+from pathlib import Path
+
+from epc_hil.codec.database import load
+from epc_hil.codec.plant_side import PlantCodec
+from epc_hil.errors import ConfigError
+from epc_hil.plant.cases import INITIAL_STATES
+from epc_hil.plant.state import D_NOMINAL
+from epc_hil.scenarios.engine import check_faults
+from epc_hil.scenarios.faults import FaultContext
+from epc_hil.scenarios.format import Scenario, load_scenario
+from epc_hil.scenarios.offline import run_offline
+from epc_hil.scenarios.report import Outcome, summary_lines, write_json, write_junit
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def scenario_files(paths) -> list[Path]:
+    """The ``.toml`` files named, or found in the directories named (default: the examples)."""
+    files = []
+    for path in map(Path, paths or [EXAMPLES]):
+        if path.is_dir():
+            files.extend(sorted(path.glob("*.toml")))
+        else:
+            files.append(path)
+    if not files:
+        raise ConfigError(f"no scenario files in {', '.join(map(str, paths or [EXAMPLES]))}")
+    return files
+
+
+def offline_stepper(params):
+    """The plant stepper of offline runs (the scenario sets its initial state)."""
+    from epc_hil.solver.reference import ReferenceStepper
+
+    return ReferenceStepper(params, INITIAL_STATES["engaged"])
+
+
+def sent_messages(dbc=None, mapping=None) -> frozenset[str]:
+    """The messages the emulator sends with this CAN matrix: what bus faults may name."""
+    return PlantCodec(load(dbc, mapping)).sent_messages
+
+
+def check(path, p, messages: frozenset[str]) -> Scenario:
+    """Load and validate a file completely, against the plant's parameters ``p`` and the bus."""
+    scenario = load_scenario(path)
+    check_faults(scenario, FaultContext(d=D_NOMINAL.copy(), p=p.copy(), p_base=p, messages=messages))
+    return scenario
+
+
+def timeline(scenario: Scenario) -> list[str]:
+    """The file as a reader wants to see it: when, what, and what is expected."""
+    lines = []
+    for e in scenario.events:
+        when = (f"at {e.at:g} s" if e.at is not None else
+                f"when {e.when.text}" if e.when is not None else f"on host trigger {e.trigger}")
+        what = f"clear {e.clear}" if e.kind is None else e.kind.name + "".join(f" {k}={v!r}" for k, v in e.params.items())
+        lines.append(f"  {when:>28}  {what}{f' for {e.duration:g} s' if e.duration else ''}  [{e.id}]")
+    for x in scenario.expectations:
+        lines.append(f"  expect {x.kind} {x.condition.text}  ({x.name})")
+    return lines
+
+
+def run_files(paths, make_stepper, messages: frozenset[str], json_path=None, junit_path=None,
+              echo=print) -> list[Outcome]:
+    """Run each file offline on a fresh stepper; print events and verdicts; write the reports."""
+    outcomes = []
+    for path in scenario_files(paths):
+        scenario = load_scenario(path)
+        echo(f"== {scenario.name} ({path}): {scenario.description}")
+        outcome = run_offline(scenario, make_stepper(), messages, on_event=lambda r: echo(str(r)))
+        outcomes.append(outcome)
+        for line in summary_lines(outcome):
+            echo(line)
+    if json_path:
+        write_json(outcomes, json_path)
+    if junit_path:
+        write_junit(outcomes, junit_path)
+    return outcomes
