@@ -12,13 +12,13 @@ from epc_hil.runtime.log import FrameLog, PlantTrace
 @pytest.mark.parametrize("suffix", [".blf", ".asc", ".log"])
 def test_frames_read_back_with_python_can_in_order_with_direction_and_time(tmp_path, suffix):
     path = tmp_path / f"run{suffix}"
-    log = FrameLog(path, epoch=1_700_000_000.0)
+    log = FrameLog(path)
     sent = [
         can.Message(arbitration_id=0x18FF108C + k, data=bytes([k, 2 * k, 255]), is_extended_id=True)
         for k in range(20)
     ]
     for k, msg in enumerate(sent):
-        log.write(msg, 0.001 * k, is_rx=k % 2 == 0)
+        log.write(msg, 1_700_000_000.0 + 0.001 * k, is_rx=k % 2 == 0)
     log.close()
     back = list(can.LogReader(path))
     assert [m.arbitration_id for m in back] == [m.arbitration_id for m in sent]

@@ -16,10 +16,10 @@ from epc_hil.plant.state import DIST_NAMES, DIST_UNITS, INPUT_NAMES, STATE_NAMES
 
 
 class FrameLog:
-    """Frames received and sent, time-stamped on the loop's clock (``epoch`` + clock time)."""
+    """Frames received and sent, with the time stamps the loop gives them."""
 
-    def __init__(self, path: str | Path, epoch: float = 0.0):
-        self.path, self.epoch = Path(path), epoch
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
         try:
             self._writer = can.Logger(self.path)
         except ValueError as exc:
@@ -28,9 +28,9 @@ class FrameLog:
             raise ConfigError(f"{self.path}: cannot open for writing: {exc.strerror}") from exc
         self.frames = 0
 
-    def write(self, msg: can.Message, t: float, is_rx: bool) -> None:
+    def write(self, msg: can.Message, timestamp: float, is_rx: bool) -> None:
         entry = copy.copy(msg)
-        entry.timestamp, entry.is_rx = self.epoch + t, is_rx
+        entry.timestamp, entry.is_rx = timestamp, is_rx
         self._writer.on_message_received(entry)
         self.frames += 1
 

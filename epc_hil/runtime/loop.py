@@ -22,8 +22,8 @@ from epc_hil.runtime.log import FrameLog, PlantTrace
 from epc_hil.runtime.summary import Histogram
 from epc_hil.solver.base import Stepper
 
-# Run states as the status frame carries them (VAL_ of EPC_Status.RunState).
-RUNNING, PAUSED = 1, 2
+# Run states by the names of the status frame's value table.
+RUNNING, PAUSED = "Running", "Paused"
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 
 
@@ -46,10 +46,10 @@ class Emulator:
         if scenario is not None:
             scenario.start(stepper, codec, self.d)
         self._x0, self._t0 = stepper.x.copy(), stepper.t
+        self._t_reset = stepper.t
         self.paused = False
+        self.timed_out = True  # no command yet
         self.cycles = 0
-        self.command_timeouts = 0
-        self._timed_out = False
         self.frames_out: Counter[str] = Counter()
         self.lateness, self.execution = Histogram(), Histogram()
         self.u = np.zeros(4)
@@ -68,9 +68,7 @@ class Emulator:
             self.codec.receive(msg, t)
             self._log(msg, is_rx=True)
         self._obey(t)
-        self.u, timed_out = self.codec.command(t)
-        self.command_timeouts += timed_out and not self._timed_out
-        self._timed_out = timed_out
+        self.u, self.timed_out = self.codec.command(t)
         if self.scenario is not None:
             self.scenario.step(t, self.d)
         signals = self.stepper.signals(self.u, self.d)
@@ -83,7 +81,7 @@ class Emulator:
         for msg in frames:
             if self.link.send(t, msg):
                 self._log(msg, is_rx=False)
-                self.frames_out[f"0x{msg.arbitration_id:X}"] += 1
+                self.frames_out[self.codec.message_of(msg) or f"0x{msg.arbitration_id:X}"] += 1
         if self.trace is not None:
             self.trace.sample(t, self.stepper.x, self.u, self.d)
         if not self.paused:
@@ -94,20 +92,22 @@ class Emulator:
         self.cycles += 1
 
     def _obey(self, t: float) -> None:
-        """The test host's control frame: run, pause, reset, scenario event."""
-        for request, arg in self.codec.requests(t):
-            if request == "run":
+        """The test host's control frame: run, pause, reset (a power cycle), scenario event."""
+        for req in self.codec.pop_requests():
+            if req.request == "Run":
                 self.paused = False
-            elif request == "pause":
+            elif req.request == "Pause":
                 self.paused = True
-            elif request == "reset":
+            elif req.request == "Reset":
                 self.stepper.reset(self._x0, t)
-            elif request == "event" and self.scenario is not None:
-                self.scenario.trigger(t, arg)
+                self.codec.reset()
+                self._t_reset = t
+            elif req.request == "TriggerEvent" and self.scenario is not None:
+                self.scenario.trigger(t, req.event_id)
 
     def _log(self, msg, is_rx: bool) -> None:
         if self.frame_log is not None:
-            self.frame_log.write(msg, self.clock.now(), is_rx)
+            self.frame_log.write(msg, self.clock.epoch + self.clock.now(), is_rx)
 
     # -- a run --------------------------------------------------------------------------------
 
@@ -159,15 +159,13 @@ class Emulator:
         return self._rtf
 
     def status(self) -> dict:
-        """The status frame's fields, by the names of the mapping's [status] table."""
+        """The status frame's fields that the loop knows (names of the mapping's [status]
+        table); the codec adds the command timeout and protection counts."""
         return {
-            "sim_time": self.stepper.t,
+            "sim_time": self.stepper.t - self._t_reset,
             "run_state": PAUSED if self.paused else RUNNING,
-            "cmd_timed_out": int(self._timed_out),
             "rt_factor": self.real_time_factor(),
             "overruns": self.clock.overruns,
-            "protection_errors": self.codec.protection_errors,
-            "cmd_timeouts": self.command_timeouts,
             "active_faults": 0 if self.scenario is None else self.scenario.fault_bits,
         }
 
@@ -185,7 +183,7 @@ class Emulator:
             "frames_in": dict(self.codec.counts),
             "frames_out": dict(self.frames_out),
             "protection_errors": self.codec.protection_errors,
-            "command_timeouts": self.command_timeouts,
+            "command_timeouts": self.codec.timeouts,
             "bus": {k: v for k, v in self.link.counts.items() if v},
             "stopped_by": self._stop_reason,
         }
