@@ -65,8 +65,9 @@ def test_send_periodic_repeats_the_frame_until_stopped(open_bus):
     task.stop()
     assert len(received) >= 10, f"{len(received)} frames in 0.5 s at a 10 ms period"
     assert {(m.arbitration_id, bytes(m.data)) for m in received} == {(FRAME_ID, PAYLOAD)}
-    while receiver.recv(timeout=0.05) is not None:
-        pass  # frames already queued when the task stopped
+    time.sleep(0.05)  # frames sent before stop() reach the socket, then are dropped
+    while receiver.recv(timeout=0) is not None:
+        pass
     assert receiver.recv(timeout=0.3) is None, "frames still arrive after stop()"
 
 
@@ -95,4 +96,5 @@ def test_python_can_frame_is_seen_by_candump(open_bus, can_utils, vcan_channel):
         candump.kill()
     assert candump.returncode == 0, "candump logged no frame within 5 s"
     # candump -L: "(seconds.micros) channel ID#DATA"
-    assert re.fullmatch(rf"\(\d+\.\d+\) {vcan_channel} {FRAME_ID:08X}#{PAYLOAD.hex().upper()}\n", out)
+    logged = rf"\(\d+\.\d+\) {vcan_channel} {FRAME_ID:08X}#{PAYLOAD.hex().upper()}\n"
+    assert re.fullmatch(logged, out), out
