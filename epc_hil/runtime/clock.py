@@ -35,6 +35,11 @@ class RealTimeClock:
         """Seconds since ``start``."""
         return _perf() - self._t0
 
+    @property
+    def deadline(self) -> float:
+        """The current deadline, s since ``start``: the nominal time of the period's boundary."""
+        return self._deadline
+
     def wait(self) -> float:
         """Block until the current deadline; the lateness of the wake-up in s."""
         target = self._t0 + self._deadline
@@ -79,6 +84,8 @@ class VirtualClock:
 
     def now(self) -> float:
         return self._k * self.period
+
+    deadline = property(now)
 
     def wait(self) -> float:
         return 0.0

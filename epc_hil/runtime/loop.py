@@ -63,23 +63,25 @@ class Emulator:
     def step(self) -> None:
         lateness = self.clock.wait()
         started = time.perf_counter()
-        t = self.stepper.t
-        for msg in self.link.drain(t):
-            self.codec.receive(msg, t)
+        # The bus lives on the clock's boundaries, which go on while the plant is paused; the
+        # plant and the scenario live on simulated time.
+        t_bus, t = self.clock.deadline, self.stepper.t
+        for msg in self.link.drain(t_bus):
+            self.codec.receive(msg, t_bus)
             self._log(msg, is_rx=True)
         self._obey(t)
-        self.u, self.timed_out = self.codec.command(t)
+        self.u, self.timed_out = self.codec.command(t_bus)
         if self.scenario is not None:
             self.scenario.step(t, self.d)
         signals = self.stepper.signals(self.u, self.d)
         if self.scenario is not None:
             signals = self.scenario.sense(t, signals)
         self.signals = signals
-        frames = self.codec.frames_due(t, signals, self.status())
+        frames = self.codec.frames_due(t_bus, signals, self.status())
         if self.scenario is not None:
             frames = self.scenario.transmit(t, frames)
         for msg in frames:
-            if self.link.send(t, msg):
+            if self.link.send(t_bus, msg):
                 self._log(msg, is_rx=False)
                 self.frames_out[self.codec.message_of(msg) or f"0x{msg.arbitration_id:X}"] += 1
         if self.trace is not None:
