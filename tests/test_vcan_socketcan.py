@@ -38,8 +38,8 @@ def can_utils():
         )
 
 
-def _frame(data=PAYLOAD):
-    return can.Message(arbitration_id=FRAME_ID, is_extended_id=True, data=data)
+def _frame():
+    return can.Message(arbitration_id=FRAME_ID, is_extended_id=True, data=PAYLOAD)
 
 
 def test_extended_frame_sent_on_one_bus_arrives_on_another(open_bus, vcan_channel):
