@@ -38,6 +38,7 @@ class RampPlant:
         s = np.zeros(N_SIGNALS)
         s[SIGNAL_NAMES.index("p_ch")] = self.x[P_CH]
         s[SIGNAL_NAMES.index("x_pst")] = self.x[X_PST]
+        s[-len(d):] = d  # the disturbances as sensed
         return s
 
 

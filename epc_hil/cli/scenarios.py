@@ -5,7 +5,9 @@ import sys
 from epc_hil.plant.params import load_params
 from epc_hil.scenarios.faults import FAULTS, GROUPS, REQUIRED
 from epc_hil.scenarios.format import load_scenario
-from epc_hil.scenarios.runner import check, offline_stepper, run_files, scenario_files, sent_messages, timeline
+from epc_hil.codec.database import load
+from epc_hil.scenarios.offline import sent_messages
+from epc_hil.scenarios.runner import check, offline_stepper, run_files, scenario_files, timeline
 
 
 def add_subparser(subparsers) -> None:
@@ -30,6 +32,8 @@ def add_subparser(subparsers) -> None:
     running.add_argument("paths", nargs="*", metavar="FILE", help="files or directories (default: scenarios/)")
     add_report_arguments(running)
     _plant_and_bus(running)
+    running.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
+                         help="plant stepper (default: %(default)s)")
     running.set_defaults(func=_run)
 
 
@@ -62,7 +66,7 @@ def _list(args) -> int:
 
 
 def _check(args) -> int:
-    p, messages = load_params(overrides=args.params).p, sent_messages(args.dbc, args.mapping)
+    p, messages = load_params(overrides=args.params).p, sent_messages(load(args.dbc, args.mapping))
     for path in args.paths:
         s = check(path, p, messages)
         print(f"{path}: OK: {s.name}, {s.duration:g} s, {len(s.events)} events, {len(s.expectations)} expectations")
@@ -72,7 +76,7 @@ def _check(args) -> int:
 
 def _run(args) -> int:
     params = load_params(overrides=args.params)
-    outcomes = run_files(args.paths, lambda: offline_stepper(params), sent_messages(args.dbc, args.mapping),
+    outcomes = run_files(args.paths, lambda: offline_stepper(params, args.solver), load(args.dbc, args.mapping),
                          args.json, args.junit)
     failed = [o.scenario.name for o in outcomes if not o.passed]
     if failed:

@@ -10,6 +10,8 @@ import bisect
 
 import numpy as np
 
+from epc_hil.codec.database import Matrix, load
+from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.errors import PlantDomainError
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.scenarios.engine import ScenarioRun
@@ -40,15 +42,20 @@ class ScriptedCommands:
         pass
 
 
-def run_offline(scenario: Scenario, stepper, sent_messages: frozenset[str], on_event=None,
+def sent_messages(matrix: Matrix | None = None) -> frozenset[str]:
+    """The messages the emulator sends with this CAN matrix: what bus faults may name."""
+    return PlantCodec(matrix or load()).sent_messages
+
+
+def run_offline(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None,
                 on_period=None) -> Outcome:
-    """Run ``scenario`` on ``stepper`` for its duration at its period; ``sent_messages`` are
-    the messages of the emulator's CAN matrix; ``on_period(t, x, u, d, sensed)`` sees every
+    """Run ``scenario`` on ``stepper`` for its duration at its period (``matrix``: the CAN
+    matrix whose messages bus faults name); ``on_period(t, x, u, d, sensed)`` sees every
     boundary (a trace writer, say). A plant leaving its domain ends the run with the error in
     the outcome, the expectations decided at that time."""
     run = ScenarioRun(scenario, on_event)
     d = D_NOMINAL.copy()
-    run.start(stepper, ScriptedCommands(scenario.commands, sent_messages), d)
+    run.start(stepper, ScriptedCommands(scenario.commands, sent_messages(matrix)), d)
     n = round(scenario.duration / scenario.period)
     error = None
     try:

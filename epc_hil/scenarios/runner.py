@@ -1,12 +1,13 @@
-"""Running scenario files offline, and the checks and listings the command line offers."""
+"""Running scenario files on the virtual clock, and the checks the command line offers."""
 
 from pathlib import Path
 
-from epc_hil.codec.database import load
-from epc_hil.codec.plant_side import PlantCodec
+from epc_hil.codec.database import Matrix
 from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL
+from epc_hil.runtime.build import make_stepper
+from epc_hil.scenarios.closed_loop import run_closed_loop
 from epc_hil.scenarios.engine import check_faults
 from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
@@ -29,16 +30,9 @@ def scenario_files(paths) -> list[Path]:
     return files
 
 
-def offline_stepper(params):
-    """The plant stepper of offline runs (the scenario sets its initial state)."""
-    from epc_hil.solver.reference import ReferenceStepper
-
-    return ReferenceStepper(params, INITIAL_STATES["engaged"])
-
-
-def sent_messages(dbc=None, mapping=None) -> frozenset[str]:
-    """The messages the emulator sends with this CAN matrix: what bus faults may name."""
-    return PlantCodec(load(dbc, mapping)).sent_messages
+def offline_stepper(params, solver: str = "realtime"):
+    """The plant stepper of a scenario run, as live runs build it (the scenario sets the state)."""
+    return make_stepper(solver, params, INITIAL_STATES["engaged"])
 
 
 def check(path, p, messages: frozenset[str]) -> Scenario:
@@ -61,14 +55,21 @@ def timeline(scenario: Scenario) -> list[str]:
     return lines
 
 
-def run_files(paths, make_stepper, messages: frozenset[str], json_path=None, junit_path=None,
+def run_scenario(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None) -> Outcome:
+    """Run on the virtual clock: against the reference ECU on an in-process bus if the file
+    has an ``[ecu]`` program, else with its ``[[commands]]`` playing the ECU."""
+    run = run_closed_loop if scenario.ecu is not None else run_offline
+    return run(scenario, stepper, matrix, on_event=on_event)
+
+
+def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None, junit_path=None,
               echo=print) -> list[Outcome]:
-    """Run each file offline on a fresh stepper; print events and verdicts; write the reports."""
+    """Run each file on a fresh stepper; print events and verdicts; write the reports."""
     outcomes = []
     for path in scenario_files(paths):
         scenario = load_scenario(path)
         echo(f"== {scenario.name} ({path}): {scenario.description}")
-        outcome = run_offline(scenario, make_stepper(), messages, on_event=lambda r: echo(str(r)))
+        outcome = run_scenario(scenario, make_stepper(), matrix, on_event=lambda r: echo(str(r)))
         outcomes.append(outcome)
         for line in summary_lines(outcome):
             echo(line)

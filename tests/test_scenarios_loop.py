@@ -1,0 +1,56 @@
+"""Scenarios in the emulator's period loop: what reaches the bus."""
+
+from pathlib import Path
+
+import can
+import cantools
+import pytest
+
+from epc_hil.codec import PlantCodec, load
+from epc_hil.runtime.bus import BusLink
+from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.loop import Emulator
+from epc_hil.scenarios.engine import ScenarioRun
+from epc_hil.scenarios.faults import GROUPS
+from epc_hil.scenarios.format import parse_scenario
+from test_scenarios_engine import RampPlant
+
+DBC = cantools.database.load_file(Path(__file__).resolve().parents[1] / "dbc" / "epc.dbc")
+DIAG = DBC.get_message_by_name("EPC_Diag")
+
+
+def loop_run(channel, events, seconds):
+    """The emulator with ``events`` on the virtual clock; the frames a listener saw, by time."""
+    s = parse_scenario({"name": "t", "description": "d", "duration": seconds, "events": events}, Path("t.toml"))
+    listener = can.Bus(interface="virtual", channel=channel)
+    link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
+    emulator = Emulator(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3), scenario=ScenarioRun(s))
+    seen = []
+    try:
+        for _ in range(round(seconds / 1e-3)):
+            t = emulator.stepper.t
+            emulator.step()
+            while (msg := listener.recv(timeout=0)) is not None:
+                seen.append((t, emulator.codec.message_of(msg), msg))
+    finally:
+        emulator.close()
+        listener.shutdown()
+    return seen
+
+
+def test_the_status_frame_carries_the_active_fault_groups(request):
+    events = [{"id": "s", "at": 0.25, "apply": "sensor.offset", "signal": "x_pst", "offset": 1e-3},
+              {"id": "b", "at": 0.45, "apply": "bus.drop", "message": "EPC_Currents", "every": 2},
+              {"at": 0.65, "clear": "s"}]
+    seen = loop_run(request.node.name, events, 0.8)
+    bits = [(t, DBC.decode_message(DIAG.frame_id, msg.data)["ActiveFaults"])
+            for t, name, msg in seen if name == "EPC_Diag"]
+    sensor, bus = 1 << GROUPS.index("sensor"), 1 << GROUPS.index("bus")
+    assert [b for t, b in bits] == [0, 0, 0, sensor, sensor, sensor | bus, sensor | bus, bus]
+
+
+def test_a_dropped_message_is_missing_from_the_bus_and_the_others_are_not(request):
+    seen = loop_run(request.node.name, [{"at": 0.1, "apply": "bus.drop", "message": "EPC_Chamber"}], 0.2)
+    chamber = [t for t, name, _ in seen if name == "EPC_Chamber"]
+    assert chamber and max(chamber) < 0.1
+    assert max(t for t, name, _ in seen if name == "EPC_Currents") > 0.15
