@@ -60,4 +60,4 @@ def format_summary(s: dict) -> str:
 
 
 def _counts(counts: dict) -> str:
-    return "  ".join(f"{k} {v}" for k, v in counts.items()) or "none"
+    return "  ".join(f"{k} {v}" for k, v in counts.items() if v) or "none"
