@@ -1,0 +1,94 @@
+"""Putting an emulator together from what the user names: bus, matrix, plant, scenario, logs."""
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable
+
+import can
+import can.cli
+
+from epc_hil.codec import PlantCodec
+from epc_hil.codec.database import load
+from epc_hil.errors import ConfigError
+from epc_hil.plant.cases import INITIAL_STATES
+from epc_hil.plant.params import load_params
+from epc_hil.runtime.bus import BusLink, Report
+from epc_hil.runtime.clock import RealTimeClock, VirtualClock
+from epc_hil.runtime.log import FrameLog, PlantTrace
+from epc_hil.runtime.loop import Emulator
+from epc_hil.solver.base import Stepper
+
+DEFAULT_INITIAL = "disengaged"
+
+# Where each stepper lives; imported on demand, so a run pays only for the one it uses.
+SOLVERS = {
+    "realtime": ("epc_hil.solver.realtime", "RealTimeStepper"),
+    "reference": ("epc_hil.solver.reference", "ReferenceStepper"),
+}
+
+_NO_BUS = ("no CAN bus configured: give -i/--interface and -c/--channel (e.g. -i socketcan -c vcan0, "
+           "or -i virtual), or set them in a python-can configuration file or the CAN_INTERFACE "
+           "and CAN_CHANNEL environment variables")
+
+
+def bus_opener(namespace: argparse.Namespace) -> Callable[[], can.BusABC]:
+    """Opens the bus the python-can options (-i/-c/-b, config file, environment) describe."""
+    def open_bus() -> can.BusABC:
+        try:
+            return can.cli.create_bus_from_namespace(namespace)
+        except argparse.ArgumentError as exc:
+            raise exc.__cause__ from None  # python-can's own reason, not its argparse wrapper
+    return open_bus
+
+
+def open_link(open_bus: Callable[[], can.BusABC], report: Report) -> BusLink:
+    """The bus link; a bus that cannot be opened at the start is the user's configuration."""
+    try:
+        return BusLink(open_bus, report)
+    except can.CanInterfaceNotImplementedError as exc:
+        raise ConfigError(f"{_NO_BUS} ({exc})") from None
+    except (can.CanError, OSError, ValueError) as exc:
+        raise ConfigError(f"cannot open the CAN bus: {exc}") from None
+
+
+def make_stepper(solver: str, params, x0) -> Stepper:
+    module, name = SOLVERS[solver]
+    return getattr(importlib.import_module(module), name)(params, x0)
+
+
+def initial_state(name: str):
+    try:
+        return INITIAL_STATES[name]
+    except KeyError:
+        raise ConfigError(f"--initial {name}: no such initial state ({', '.join(INITIAL_STATES)})") from None
+
+
+def report_to_stderr(t: float, text: str) -> None:
+    print(f"[{t:10.3f} s] {text}", file=sys.stderr)
+
+
+def build_emulator(
+    open_bus: Callable[[], can.BusABC],
+    *,
+    dbc=None,
+    mapping=None,
+    params=None,
+    scenario=None,
+    initial: str | None = None,
+    solver: str = "realtime",
+    period: float = 1e-3,
+    clock: str = "realtime",
+    log=None,
+    trace=None,
+    trace_rate: float = 100.0,
+    report: Report = report_to_stderr,
+) -> Emulator:
+    """An emulator ready to ``run``; ``scenario`` is a ``ScenarioHook`` (it sets the start)."""
+    codec = PlantCodec(load(dbc, mapping))
+    stepper = make_stepper(solver, load_params(params), initial_state(initial or DEFAULT_INITIAL))
+    the_clock = RealTimeClock(period) if clock == "realtime" else VirtualClock(period)
+    frame_log = FrameLog(log) if log else None
+    plant_trace = PlantTrace(trace, 1.0 / trace_rate) if trace else None
+    return Emulator(open_link(open_bus, report), codec, stepper, the_clock, scenario=scenario,
+                    frame_log=frame_log, trace=plant_trace)
