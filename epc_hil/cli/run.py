@@ -1,0 +1,153 @@
+"""``epc-hil run``: the emulator on a CAN bus, until stopped or for a given duration."""
+
+import argparse
+import signal
+import sys
+from contextlib import contextmanager
+
+import can.cli
+
+from epc_hil.runtime.build import build_emulator, bus_opener
+from epc_hil.runtime.summary import format_summary
+from epc_hil.scenarios.engine import ScenarioRun
+from epc_hil.scenarios.format import load_scenario
+from epc_hil.scenarios.report import verdict_line
+
+
+def add_subparser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run",
+        help="run the emulator on a CAN bus",
+        description="Run the clutch actuator emulator on a CAN bus: receive valve commands, "
+        "advance the plant every period, send sensor and status frames. Stops on Ctrl-C, "
+        "SIGTERM or after --duration; the logs are closed and a summary printed either way.",
+    )
+    can.cli.add_bus_arguments(parser)
+    add_run_arguments(parser)
+    parser.set_defaults(func=_run)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of a run besides the bus (shared with commands that run the loop)."""
+    parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
+    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
+    parser.add_argument("--scenario", help="fault scenario TOML to run")
+    parser.add_argument("--initial", help="named initial plant state (default: disengaged rest)")
+    parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
+                        help="plant stepper (default: %(default)s)")
+    parser.add_argument("--period", type=seconds, default=1e-3, metavar="T",
+                        help="loop period, e.g. 1ms, 500us, 0.002 (s) (default: 1ms)")
+    parser.add_argument("--duration", type=seconds, default=float("inf"), metavar="T",
+                        help="simulated time to run, e.g. 30s (default: until stopped)")
+    parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
+                        help="pace on the wall clock, or run simulated time as fast as possible")
+    parser.add_argument("--log", metavar="FILE",
+                        help="log every frame; the suffix picks the format (.blf, .asc, .log)")
+    parser.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant")
+    parser.add_argument("--trace-rate", type=float, default=100.0, metavar="HZ",
+                        help="rows per simulated second in --trace (default: %(default)s)")
+    parser.add_argument("--status-every", type=seconds, default=0.5, metavar="T",
+                        help="wall time between live status lines (default: 0.5s)")
+
+
+_UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0}
+
+
+def seconds(text: str) -> float:
+    """A duration with an optional unit suffix (us, ms, s); a bare number is in seconds."""
+    number, scale = text.strip(), 1.0
+    for suffix in ("us", "ms", "s"):
+        if number.endswith(suffix):
+            number, scale = number[: -len(suffix)], _UNITS[suffix]
+            break
+    try:
+        value = float(number) * scale
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 1ms, 500us, 2.5s)")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
+
+
+def _run(args) -> int:
+    scenario = _scenario(args.scenario)
+    duration = args.duration
+    if scenario is not None and duration == float("inf"):
+        duration = scenario.scenario.duration
+    emulator = build_emulator(
+        bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=args.params, scenario=scenario,
+        initial=args.initial, solver=args.solver, period=args.period, clock=args.clock,
+        log=args.log, trace=args.trace, trace_rate=args.trace_rate)
+    print(describe(emulator, args), file=sys.stderr)
+    live = _LiveStatus(sys.stderr)
+    try:
+        with _stopped_by_signals(emulator):
+            emulator.run(duration, on_status=live, status_every=args.status_every)
+    finally:
+        live.end()
+        print(format_summary(emulator.summary()))
+    if scenario is None:
+        return 0
+    verdicts = scenario.finish(emulator.stepper.t)
+    for v in verdicts:
+        print(verdict_line(v))
+    return 0 if all(v.passed for v in verdicts) else 1
+
+
+def _scenario(path):
+    if path is None:
+        return None
+    return ScenarioRun(load_scenario(path), on_event=lambda record: print(record, file=sys.stderr))
+
+
+def describe(emulator, args) -> str:
+    """What the emulator listens for and sends, on which bus, at which period and clock."""
+    codec, bus = emulator.codec, emulator.link.bus
+    def line(message, direction):
+        cycle = f"every {message.cycle_time * 1e3:g} ms" if message.cycle_time else "on event"
+        return f"  {direction} {message.name:<14} 0x{message.frame_id:08X} {cycle}"
+    rx = [line(box.message, "<-") for box in codec.receiver.inboxes.values()]
+    tx = [line(box.message, "->") for box in codec.transmitter.outboxes.values()]
+    return "\n".join([
+        f"epc-hil run on {bus.channel_info}: period {args.period * 1e3:g} ms, {args.clock} clock, "
+        f"{args.solver} solver, command timeout {codec.command_timeout * 1e3:g} ms",
+        *rx, *tx,
+        f"  log {args.log}" if args.log else "  no frame log (--log FILE.blf|.asc)",
+    ])
+
+
+class _LiveStatus:
+    """One status line, rewritten in place on a terminal, appended otherwise."""
+
+    def __init__(self, stream):
+        self.stream, self._tty = stream, stream.isatty()
+
+    def __call__(self, emulator) -> None:
+        s, link = emulator.status(), emulator.link
+        line = (
+            f"t {s['sim_time']:9.3f} s  cycles {emulator.cycles}  overruns {s['overruns']}  "
+            f"in {sum(emulator.codec.counts.values())}  out {sum(emulator.frames_out.values())}  "
+            f"protection errors {emulator.codec.protection_errors}"
+            f"{'  COMMAND TIMEOUT' if emulator.timed_out else ''}{'' if link.up else '  BUS DOWN'}"
+        )
+        self.stream.write(f"\r{line}\x1b[K" if self._tty else line + "\n")
+        self.stream.flush()
+
+    def end(self) -> None:
+        if self._tty:
+            self.stream.write("\n")
+
+
+@contextmanager
+def _stopped_by_signals(emulator):
+    """SIGINT and SIGTERM end the run after the current period, so the logs close cleanly."""
+    def stop(signum, _frame):
+        emulator.stop(signal.Signals(signum).name)
+
+    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
