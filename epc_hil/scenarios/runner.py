@@ -8,7 +8,7 @@ from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL
 from epc_hil.runtime.build import make_stepper
 from epc_hil.scenarios.closed_loop import run_closed_loop
-from epc_hil.scenarios.engine import check_faults
+from epc_hil.scenarios.engine import ScenarioRun, check_faults
 from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
 from epc_hil.scenarios.offline import run_offline
@@ -73,8 +73,21 @@ def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None,
         outcomes.append(outcome)
         for line in summary_lines(outcome):
             echo(line)
+    write_reports(outcomes, json_path, junit_path)
+    return outcomes
+
+
+def write_reports(outcomes: list[Outcome], json_path=None, junit_path=None) -> None:
     if json_path:
         write_json(outcomes, json_path)
     if junit_path:
         write_junit(outcomes, junit_path)
-    return outcomes
+
+
+def finish_run(run: ScenarioRun, t_end: float, json_path=None, junit_path=None, echo=print) -> Outcome:
+    """Close a run the period loop drove (``epc-hil run --scenario``): verdicts and reports."""
+    outcome = Outcome(run.scenario, run.finish(t_end), run.records, t_end)
+    for line in summary_lines(outcome):
+        echo(line)
+    write_reports([outcome], json_path, junit_path)
+    return outcome
