@@ -22,9 +22,9 @@ U_NOMINAL = 24.0  # V, eq. (81): the supply the hold duty is stated for
 class ControlParams:
     """Tuning of the position tracker, SI units."""
 
-    band_stop: float = 0.25e-3  # m: inside it, a moving piston gets all valves closed
-    band_start: float = 0.6e-3  # m: outside it, a held piston starts moving again
-    band_big: float = 2.5e-3  # m: beyond it, the big valve of the direction opens as well
+    band_stop: float = 0.2e-3  # m: inside it, a moving piston gets all valves closed
+    band_start: float = 0.5e-3  # m: outside it, a held piston starts moving again
+    band_big: float = 1.0e-3  # m: beyond it, the big valve of the direction opens as well
     t_lead: float = 0.015  # s: the error is taken at the position predicted this far ahead
     tau_v: float = 0.01  # s: low-pass time constant of the velocity estimate
     md_peak: float = 1.0  # duty that pulls an armature in

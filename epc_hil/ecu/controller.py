@@ -49,7 +49,7 @@ class ClutchEcu:
         self.x_set: float | None = None
         self._next = 0  # index of the program's next step
         self._shift: GearShift | None = None
-        self._seen: dict[str, float] = {}  # newest valid value of each sensed signal
+        self.seen: dict[str, float] = {}  # newest valid value of each sensed signal
 
     @property
     def fault(self) -> Fault | None:
@@ -62,7 +62,7 @@ class ClutchEcu:
 
     def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
         """A valid sensor frame ``message`` with its values (SI, plant signal names)."""
-        self._seen.update(values)
+        self.seen.update(values)
         self.watch.sensors(t, values, message)
         if "x_pst" in values:
             self.tracker.observe(t, values["x_pst"])
@@ -78,10 +78,10 @@ class ClutchEcu:
                 self._say(t, f"FAULT {self.fault}: all valves de-energised")
                 self.phase = "fault"
             return self.tracker.release()
-        if "x_pst" not in self._seen or "p_ch" not in self._seen:
+        if "x_pst" not in self.seen or "p_ch" not in self.seen:
             return self.tracker.release()  # nothing to act on before the first frames
         self._advance_program(t)
-        x_pst, p_ch = self._seen["x_pst"], self._seen["p_ch"]
+        x_pst, p_ch = self.seen["x_pst"], self.seen["p_ch"]
         if self._shift is not None:
             x_set = self._shift.target(t, x_pst, p_ch)
             self._follow_shift(t)
@@ -94,7 +94,7 @@ class ClutchEcu:
         return self.tracker.duties(t, open_, self._U_sup())
 
     def _U_sup(self) -> float:
-        return self._seen.get("U_sup", D_NOMINAL[U_SUP])
+        return self.seen.get("U_sup", D_NOMINAL[U_SUP])
 
     def _advance_program(self, t: float) -> None:
         if self._shift is not None or self._next == len(self.program):
@@ -124,5 +124,5 @@ class ClutchEcu:
             self._say(t, f"gear shift {len(self.shifts)}: engaged, cycle took {total:.3f} s")
 
     def _say(self, t: float, text: str) -> None:
-        x, p = self._seen.get("x_pst", float("nan")), self._seen.get("p_ch", float("nan"))
+        x, p = self.seen.get("x_pst", float("nan")), self.seen.get("p_ch", float("nan"))
         self.events.append(Event(t, f"{text}  (x_pst {x * 1e3:.2f} mm, p_ch {p / 1e5:.2f} bar)"))

@@ -18,7 +18,7 @@ class ShiftParams:
     x_open: float = 0.018  # m: fully disengaged
     x_kiss: float = 0.006  # m: the friction disc starts to grip (a property of the clutch)
     t_hold: float = 0.3  # s: the gearbox changes gear meanwhile
-    t_slow: float = 0.4  # s: ramp time from the kiss point to closed
+    t_slow: float = 0.5  # s: ramp time from the kiss point to closed
     x_reached: float = 0.6e-3  # m: a target counts as reached this close
     p_vented: float = 1.3e5  # Pa: the chamber counts as vented below this pressure
 
@@ -41,6 +41,13 @@ class GearShift:
     @property
     def done(self) -> bool:
         return self.done_at is not None
+
+    def __str__(self):
+        ends = list(self.started.values()) + [self.done_at]
+        times = "  ".join(f"{phase} {b - a:.3f} s" for phase, a, b in zip(self.started, ends, ends[1:])
+                          if b is not None)
+        total = f"done in {self.done_at - self.started[PHASES[0]]:.3f} s" if self.done else "unfinished"
+        return f"{total}: {times}"
 
     def _enter(self, phase: str, t: float) -> None:
         self.phase = phase

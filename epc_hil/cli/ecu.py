@@ -1,0 +1,107 @@
+"""``epc-hil ecu``: the reference clutch controller as a node of its own on a CAN bus."""
+
+import argparse
+import signal
+import sys
+
+import can
+import numpy as np
+import can.cli
+
+from epc_hil.cli.run import seconds
+from epc_hil.codec.database import load
+from epc_hil.codec.ecu_side import EcuCodec
+from epc_hil.ecu.controller import ClutchEcu, EcuParams
+from epc_hil.ecu.node import EcuNode
+from epc_hil.ecu.program import Step, load_profile, shifts
+from epc_hil.ecu.shift import ShiftParams
+from epc_hil.ecu.watch import WatchParams
+from epc_hil.errors import ConfigError, EpcHilError
+
+
+def add_subparser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "ecu",
+        help="run the reference clutch ECU on a CAN bus",
+        description="The reference clutch controller: commands the four valves through the CAN "
+        "matrix, tracks a piston position set-point or runs gear-shift cycles, and de-energises "
+        "every valve on a sensor timeout, protection errors or an implausible pressure. "
+        "Exits 1 if it latched a fault.",
+    )
+    can.cli.add_bus_arguments(parser)
+    parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
+    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    what = parser.add_mutually_exclusive_group(required=True)
+    what.add_argument("--setpoint", type=float, metavar="MM", help="hold the piston at MM mm")
+    what.add_argument("--shifts", type=int, metavar="N", help="run N gear-shift cycles")
+    what.add_argument("--profile", metavar="FILE.toml", help="set-points and shifts from a file")
+    parser.add_argument("--period", type=seconds, metavar="T",
+                        help="control period (default: the command frame's cycle time)")
+    parser.add_argument("--duration", type=seconds, default=float("inf"), metavar="T",
+                        help="stop after T (default: when stopped, or --until-done)")
+    parser.add_argument("--until-done", action="store_true",
+                        help="stop once the last step has run and the last shift is engaged")
+    parser.add_argument("--sensor-timeout", type=seconds, default=WatchParams.t_timeout,
+                        metavar="T", help="longest sensor silence before a fault (default: 50ms)")
+    parser.add_argument("--quiet", action="store_true", help="print only the summary")
+    parser.set_defaults(func=_run)
+
+
+def _program(args) -> tuple[list[Step], ShiftParams]:
+    if args.profile:
+        return load_profile(args.profile)
+    if args.shifts is not None:
+        if args.shifts < 1:
+            raise ConfigError(f"--shifts must be at least 1, not {args.shifts}")
+        return shifts(args.shifts), ShiftParams()
+    if args.setpoint < 0:
+        raise ConfigError(f"--setpoint must be >= 0 mm, not {args.setpoint}")
+    return [Step(0.0, args.setpoint * 1e-3)], ShiftParams()
+
+
+def _open_bus(args) -> can.BusABC:
+    try:
+        return can.cli.create_bus_from_namespace(args)
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
+        raise EpcHilError(f"cannot open the CAN bus: {exc}") from None
+
+
+def _run(args) -> int:
+    program, shift = _program(args)
+    codec = EcuCodec(load(args.dbc, args.mapping))
+    ecu = ClutchEcu(program, EcuParams(shift=shift, watch=WatchParams(t_timeout=args.sensor_timeout)))
+    bus = _open_bus(args)
+    node = EcuNode(bus, ecu, codec)
+    stopped = []
+    handlers = {s: signal.signal(s, lambda n, _f: stopped.append(n)) for s in (signal.SIGINT, signal.SIGTERM)}
+    printed = 0
+
+    def report(node: EcuNode, t: float) -> None:
+        nonlocal printed
+        if not args.quiet:
+            for event in node.ecu.events[printed:]:
+                print(f"ecu {event.t:8.3f} s  {event.text}", flush=True)
+        printed = len(node.ecu.events)
+
+    print(f"epc-hil ecu: on {bus.channel_info}, commands every "
+          f"{(args.period or node.period) * 1e3:.1f} ms, {len(program)} step(s)", file=sys.stderr)
+    try:
+        t = node.run(args.duration, args.period, until_finished=args.until_done, on_tick=report,
+                     stop=lambda: bool(stopped))
+        node.send(t, np.zeros(4))  # leaving the bus de-energised, as a powered-down ECU does
+    finally:
+        for s, h in handlers.items():
+            signal.signal(s, h)
+        bus.shutdown()
+    report(node, t)
+    print(_summary(node, t))
+    return 1 if ecu.fault is not None else 0
+
+
+def _summary(node: EcuNode, t: float) -> str:
+    ecu = node.ecu
+    lines = [f"ecu summary: {t:.3f} s, {node.frames_out} command frames out, frames in: "
+             + ", ".join(f"{k} {v}" for k, v in node.codec.counts.items() if v)]
+    lines += [f"  shift {k}: {shift}" for k, shift in enumerate(ecu.shifts, 1)]
+    lines.append(f"  fault: {ecu.fault}" if ecu.fault else "  no fault")
+    return "\n".join(lines)

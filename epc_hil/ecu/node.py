@@ -1,0 +1,92 @@
+"""The reference ECU as a node on a CAN bus: it speaks only through the CAN matrix.
+
+Each period: read every frame waiting (the codec checks counter and CRC), hand the valid
+sensor values and the failed frames to the ECU logic, then send the valve command frame.
+"""
+
+import time
+from collections.abc import Callable
+
+import can
+import numpy as np
+
+from epc_hil.codec.database import j1939_pgn
+from epc_hil.codec.ecu_side import EcuCodec
+from epc_hil.codec.frames import PROTECTION_ERRORS
+from epc_hil.ecu.controller import ClutchEcu
+from epc_hil.ecu.record import Record
+from epc_hil.plant.state import SIGNAL_NAMES
+
+
+class EcuNode:
+    """``ecu`` on ``bus`` through ``codec``; ``tick(t)`` is one period, ``run`` paces them."""
+
+    def __init__(self, bus: can.BusABC, ecu: ClutchEcu, codec: EcuCodec | None = None,
+                 record: Record | None = None):
+        self.bus, self.ecu = bus, ecu
+        self.codec = codec or EcuCodec()
+        self.record = record
+        self.duties = np.zeros(4)
+        self.frames_out = 0
+        m = self.codec.matrix
+        # Failed frames are named by message: by J1939 PGN, whatever address sent them.
+        self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
+        self._outcomes = self.codec.counts
+
+    @property
+    def period(self) -> float:
+        """The command frame's cycle time from the CAN matrix."""
+        return min(box.message.cycle_time for box in self.codec.transmitter.outboxes.values())
+
+    def _name(self, msg: can.Message) -> str:
+        key = j1939_pgn(msg.arbitration_id)[0] if msg.is_extended_id else msg.arbitration_id
+        return self._names.get(key, f"0x{msg.arbitration_id:X}")
+
+    def receive(self, t: float, msg: can.Message) -> None:
+        """One frame from the bus."""
+        before = {k: self._outcomes[k] for k in PROTECTION_ERRORS}
+        if self.codec.receive(msg, t):
+            fresh = np.flatnonzero(self.codec.signal_time == t)
+            values = {SIGNAL_NAMES[k]: float(self.codec.signals[k]) for k in fresh}
+            self.ecu.sensors(t, values, self._name(msg))
+            return
+        for kind in PROTECTION_ERRORS:
+            if self._outcomes[kind] > before[kind]:
+                self.ecu.protection_error(t, self._name(msg), kind)
+
+    def drain(self, t: float) -> None:
+        while (msg := self.bus.recv(timeout=0)) is not None:
+            self.receive(t, msg)
+
+    def tick(self, t: float) -> None:
+        """One period at ``t``: read what came, decide, send the command."""
+        self.drain(t)
+        self.send(t, self.ecu.step(t))
+        if self.record is not None:
+            self.record.add(t, self.ecu.x_set, self.ecu.seen, self.duties, self.ecu.phase)
+
+    def send(self, t: float, duties: np.ndarray) -> None:
+        """The command frame(s) carrying ``duties``, with counter and CRC."""
+        self.duties = duties
+        for frame in self.codec.command_frames(duties, t):
+            self.bus.send(frame)
+            self.frames_out += 1
+
+    def run(self, duration: float = float("inf"), period: float | None = None,
+            until_finished: bool = False, on_tick: Callable[["EcuNode", float], None] | None = None,
+            stop: Callable[[], bool] = lambda: False) -> float:
+        """Tick every ``period`` s of the monotonic clock (sleep-paced: a controller's few
+        milliseconds of jitter are what real ECUs have too); returns the time run."""
+        period = period or self.period
+        t0 = next_at = time.monotonic()
+        t = 0.0
+        while t < duration and not stop() and not (until_finished and self.ecu.finished):
+            self.tick(t)
+            if on_tick is not None:
+                on_tick(self, t)
+            next_at += period
+            now = time.monotonic()
+            next_at = max(next_at, now)  # late: resynchronise rather than burst frames
+            time.sleep(next_at - now)
+            t = time.monotonic() - t0
+        return t
