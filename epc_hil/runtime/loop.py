@@ -2,10 +2,9 @@
 
 Each period, at its boundary t_k: drain the bus → newest valid command → scenario → signals of
 the state at t_k → sensor faults → frames due at t_k → bus faults → bus, then advance the
-plant to t_k+1.
-A command received during period k is drained at t_k+1 and drives the plant over period k+1,
-so the frames sent at t_k+2, the end of period k+1, show its effect (the terminal voltages
-already at t_k+1).
+plant to t_k+1. A command received during period k is drained at t_k+1 and drives the plant
+over period k+1, so the frames sent at t_k+2, the end of period k+1, show its effect (the
+terminal voltages, which follow the duty at once, already at t_k+1). See docs/runtime.md.
 """
 
 import time
@@ -14,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from epc_hil.plant.state import D_NOMINAL
+from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.hook import ScenarioHook
@@ -28,6 +27,8 @@ RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-tim
 
 
 class Emulator:
+    """The plant behind its codec on a bus, one ``step`` per period of ``clock``."""
+
     def __init__(
         self,
         link: BusLink,
@@ -52,7 +53,7 @@ class Emulator:
         self.cycles = 0
         self.frames_out: Counter[str] = Counter()
         self.lateness, self.execution = Histogram(), Histogram()
-        self.u = np.zeros(4)
+        self.u = np.zeros(N_INPUTS)
         self.signals: np.ndarray | None = None
         self._stop_reason: str | None = None
         self._wall0 = time.perf_counter()
