@@ -139,3 +139,7 @@ def test_a_bad_ecu_program_is_named():
     with pytest.raises(ConfigError, match=r"test.toml: ecu: step\[0\].setpoint_mm must be >= 0"):
         parse_scenario(minimal(ecu={"step": [{"at": 0.0, "setpoint_mm": -1.0}]}), FILE)
     fails(minimal(ecu={"step": [{"at": 0.0, "setpoint_mm": 1.0}]}, commands=[{"at": 0.0}]), "ecu", "no [[commands]]")
+
+
+def test_a_start_state_without_physical_sense_is_named():
+    fails(minimal(start={"states": {"p_ch": -1e5}}), "start.states.p_ch", "must be >")

@@ -41,7 +41,7 @@ class Record:
     id: str
     fault: str
     params: dict
-    cause: str  # "at 0.3 s", "when x_pst > 0.010", "clear event 'x'", "after 0.2 s"
+    cause: str  # "at 0.3 s", "when x_pst > 0.010", "on host trigger 3", "after 0.2 s" (a duration)
 
     def __str__(self):
         params = ", ".join(f"{k}={v!r}" for k, v in self.params.items())

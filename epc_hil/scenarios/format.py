@@ -15,6 +15,7 @@ import numpy as np
 from epc_hil.ecu.program import Step, parse_profile
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.errors import ConfigError
+from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL, DIST_NAMES, INPUT_NAMES, STATE_NAMES
 from epc_hil.scenarios.conditions import Condition, ConditionError, compile_condition
 from epc_hil.scenarios.faults import FAULTS, Fault, FaultKind, FaultParamError
@@ -174,18 +175,18 @@ def parse_scenario(data: dict, path: Path) -> Scenario:
 
 
 def _start(r: _Reader, data) -> Start:
-    from epc_hil.plant.cases import INITIAL_STATES
-
     r.table(data, "start", {"case", "states", "disturbances"})
     case = r.string(data, "case", "start.", default="engaged")
     if case not in INITIAL_STATES:
         r.fail("start.case", f"{case!r} is not a named initial state ({', '.join(INITIAL_STATES)})")
     states = r.table(data.get("states", {}), "start.states", set(STATE_NAMES))
-    states = {k: r.number(states, k, "start.states.") for k in states}
+    # A gas mass or a pressure at or below 0 has no physical sense; the plant checks the rest.
+    states = {k: r.number(states, k, "start.states.", lo=0.0 if k in ("m_ch", "p_ch") else -math.inf,
+                          lo_open=k in ("m_ch", "p_ch")) for k in states}
     given = r.table(data.get("disturbances", {}), "start.disturbances", set(DIST_NAMES))
     d = D_NOMINAL.copy()
     for i, name in enumerate(DIST_NAMES):
-        # A voltage may fall to 0; a pressure or a temperature at 0 has no physical sense.
+        # A voltage may be 0; a pressure or a temperature may not.
         d[i] = r.number(given, name, "start.disturbances.", lo=0.0, lo_open=name != "U_sup", default=d[i])
     return Start(case, states, d)
 
