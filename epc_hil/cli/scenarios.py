@@ -3,6 +3,7 @@
 import sys
 
 from epc_hil.plant.params import load_params
+from epc_hil.runtime.log import PlantTrace
 from epc_hil.scenarios.faults import FAULTS, GROUPS, REQUIRED
 from epc_hil.scenarios.format import load_scenario
 from epc_hil.codec.database import load
@@ -34,6 +35,9 @@ def add_subparser(subparsers) -> None:
     _plant_and_bus(running)
     running.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
                          help="plant stepper (default: %(default)s)")
+    running.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant (one scenario)")
+    running.add_argument("--trace-rate", type=float, default=1000.0, metavar="HZ",
+                         help="rows per simulated second in --trace (default: %(default)g)")
     running.set_defaults(func=_run)
 
 
@@ -76,8 +80,9 @@ def _check(args) -> int:
 
 def _run(args) -> int:
     params = load_params(overrides=args.params)
+    trace = PlantTrace(args.trace, 1.0 / args.trace_rate) if args.trace else None
     outcomes = run_files(args.paths, lambda: offline_stepper(params, args.solver), load(args.dbc, args.mapping),
-                         args.json, args.junit)
+                         args.json, args.junit, trace)
     failed = [o.scenario.name for o in outcomes if not o.passed]
     if failed:
         print(f"failed: {', '.join(failed)}", file=sys.stderr)

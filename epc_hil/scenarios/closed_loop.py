@@ -14,6 +14,7 @@ from epc_hil.ecu.node import EcuNode
 from epc_hil.errors import PlantDomainError
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.log import PlantTrace
 from epc_hil.runtime.loop import Emulator
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import Scenario
@@ -23,16 +24,18 @@ _channels = itertools.count()
 
 
 def run_closed_loop(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None,
-                    on_period=None) -> Outcome:
+                    on_period=None, trace: PlantTrace | None = None) -> Outcome:
     """Run ``scenario`` with its ``[ecu]`` program for its duration; ``on_period(emulator,
-    node)`` sees every period. The ECU ticks at its command frame's cycle time."""
+    node)`` sees every period; ``trace`` records the plant. The ECU ticks at its command
+    frame's cycle time."""
     matrix = matrix or load()
     channel = f"epc-hil-scenario-{next(_channels)}"
     plant_bus = can.Bus(interface="virtual", channel=channel)
     ecu_bus = can.Bus(interface="virtual", channel=channel)
     run = ScenarioRun(scenario, on_event)
     link = BusLink(lambda: plant_bus, report=lambda t, text: None)
-    emulator = Emulator(link, PlantCodec(matrix), stepper, VirtualClock(scenario.period), scenario=run)
+    emulator = Emulator(link, PlantCodec(matrix), stepper, VirtualClock(scenario.period), scenario=run,
+                        trace=trace)
     steps, shift = scenario.ecu
     node = EcuNode(ecu_bus, ClutchEcu(steps, EcuParams(shift=shift)), EcuCodec(matrix))
     ecu_every = max(1, round(node.period / scenario.period))

@@ -7,6 +7,7 @@ from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL
 from epc_hil.runtime.build import make_stepper
+from epc_hil.runtime.log import PlantTrace
 from epc_hil.scenarios.closed_loop import run_closed_loop
 from epc_hil.scenarios.engine import ScenarioRun, check_faults
 from epc_hil.scenarios.faults import FaultContext
@@ -55,21 +56,34 @@ def timeline(scenario: Scenario) -> list[str]:
     return lines
 
 
-def run_scenario(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None) -> Outcome:
+def run_scenario(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None,
+                 trace: PlantTrace | None = None) -> Outcome:
     """Run on the virtual clock: against the reference ECU on an in-process bus if the file
-    has an ``[ecu]`` program, else with its ``[[commands]]`` playing the ECU."""
-    run = run_closed_loop if scenario.ecu is not None else run_offline
-    return run(scenario, stepper, matrix, on_event=on_event)
+    has an ``[ecu]`` program, else with its ``[[commands]]`` playing the ECU; ``trace``
+    records the plant (and is closed at the end)."""
+    if scenario.ecu is not None:
+        return run_closed_loop(scenario, stepper, matrix, on_event=on_event, trace=trace)
+    try:
+        on_period = None if trace is None else (lambda t, x, u, d, sensed: trace.sample(t, x, u, d))
+        return run_offline(scenario, stepper, matrix, on_event=on_event, on_period=on_period)
+    finally:
+        if trace is not None:
+            trace.close()
 
 
 def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None, junit_path=None,
-              echo=print) -> list[Outcome]:
-    """Run each file on a fresh stepper; print events and verdicts; write the reports."""
+              trace: PlantTrace | None = None, echo=print) -> list[Outcome]:
+    """Run each file on a fresh stepper; print events and verdicts; write the reports
+    (``trace``: the plant of a single file)."""
+    files = scenario_files(paths)
+    if trace is not None and len(files) != 1:
+        trace.close()
+        raise ConfigError(f"a plant trace records one scenario, not {len(files)}")
     outcomes = []
-    for path in scenario_files(paths):
+    for path in files:
         scenario = load_scenario(path)
         echo(f"== {scenario.name} ({path}): {scenario.description}")
-        outcome = run_scenario(scenario, make_stepper(), matrix, on_event=lambda r: echo(str(r)))
+        outcome = run_scenario(scenario, make_stepper(), matrix, on_event=lambda r: echo(str(r)), trace=trace)
         outcomes.append(outcome)
         for line in summary_lines(outcome):
             echo(line)
