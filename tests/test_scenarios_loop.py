@@ -4,7 +4,6 @@ from pathlib import Path
 
 import can
 import cantools
-import pytest
 
 from epc_hil.codec import PlantCodec, load
 from epc_hil.runtime.bus import BusLink
