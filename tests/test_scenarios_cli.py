@@ -1,6 +1,5 @@
 import json
 
-
 from epc_hil.cli import main
 from epc_hil.scenarios.runner import EXAMPLES
 
