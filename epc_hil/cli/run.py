@@ -11,7 +11,7 @@ from epc_hil.runtime.build import build_emulator, bus_opener
 from epc_hil.runtime.summary import format_summary
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import load_scenario
-from epc_hil.scenarios.report import verdict_line
+from epc_hil.scenarios.runner import finish_run
 
 
 def add_subparser(subparsers) -> None:
@@ -33,7 +33,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
     parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
     parser.add_argument("--scenario", help="fault scenario TOML to run")
-    parser.add_argument("--initial", help="named initial plant state (default: disengaged rest)")
+    parser.add_argument("--json", metavar="FILE", help="with --scenario: write the verdicts as JSON")
+    parser.add_argument("--junit", metavar="FILE", help="with --scenario: write the verdicts as JUnit XML")
+    parser.add_argument("--initial", help="named initial plant state (default: engaged, the chamber exhausted)")
     parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
                         help="plant stepper (default: %(default)s)")
     parser.add_argument("--period", type=seconds, default=1e-3, metavar="T",
@@ -89,10 +91,7 @@ def _run(args) -> int:
         print(format_summary(emulator.summary()))
     if scenario is None:
         return 0
-    verdicts = scenario.finish(emulator.stepper.t)
-    for v in verdicts:
-        print(verdict_line(v))
-    return 0 if all(v.passed for v in verdicts) else 1
+    return 0 if finish_run(scenario, emulator.stepper.t, args.json, args.junit).passed else 1
 
 
 def _scenario(path):

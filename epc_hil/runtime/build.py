@@ -19,7 +19,7 @@ from epc_hil.runtime.log import FrameLog, PlantTrace
 from epc_hil.runtime.loop import Emulator
 from epc_hil.solver.base import Stepper
 
-DEFAULT_INITIAL = "disengaged"
+DEFAULT_INITIAL = "engaged"
 
 # Where each stepper lives; imported on demand, so a run pays only for the one it uses.
 SOLVERS = {
