@@ -22,25 +22,25 @@ def test_load_and_exhaust_valves_are_never_open_together():
         np.linspace(0, 22, 23) * MM, np.linspace(0, 22, 45) * MM, (-0.3, 0.0, 0.3)
     ):
         tracker.v_est = v
-        open_ = tracker.valves_for(x_set, x_pst)
+        open_ = tracker.valves_for(0.0, x_set, x_pst)
         assert not ((open_[SL] or open_[BL]) and (open_[SE] or open_[BE]))  # IC1
 
 
 def test_small_valve_for_fine_moves_big_as_well_for_fast_ones():
     tracker = PositionController(ControlParams(band_big=2.5 * MM))
-    assert list(tracker.valves_for(10 * MM, 9 * MM)) == [True, False, False, False]
-    assert list(tracker.valves_for(10 * MM, 5 * MM)) == [True, True, False, False]
-    assert list(tracker.valves_for(10 * MM, 11 * MM)) == [False, False, True, False]
-    assert list(tracker.valves_for(10 * MM, 16 * MM)) == [False, False, True, True]
+    assert list(tracker.valves_for(0.0, 10 * MM, 9 * MM)) == [True, False, False, False]
+    assert list(tracker.valves_for(0.0, 10 * MM, 5 * MM)) == [True, True, False, False]
+    assert list(tracker.valves_for(0.0, 10 * MM, 11 * MM)) == [False, False, True, False]
+    assert list(tracker.valves_for(0.0, 10 * MM, 16 * MM)) == [False, False, True, True]
 
 
 def test_dead_band_has_hysteresis_so_a_held_piston_does_not_chatter():
     p = ControlParams(band_stop=0.25 * MM, band_start=0.6 * MM)
     tracker = PositionController(p)
-    assert not tracker.valves_for(10 * MM, 9.5 * MM).any()  # held: 0.5 mm is inside band_start
-    assert tracker.valves_for(10 * MM, 9.3 * MM).any()  # 0.7 mm starts it
-    assert tracker.valves_for(10 * MM, 9.7 * MM).any()  # moving: 0.3 mm is outside band_stop
-    assert not tracker.valves_for(10 * MM, 9.8 * MM).any()
+    assert not tracker.valves_for(0.0, 10 * MM, 9.5 * MM).any()  # held: 0.5 mm is inside band_start
+    assert tracker.valves_for(0.0, 10 * MM, 9.3 * MM).any()  # 0.7 mm starts it
+    assert tracker.valves_for(0.0, 10 * MM, 9.7 * MM).any()  # moving: 0.3 mm is outside band_stop
+    assert not tracker.valves_for(0.0, 10 * MM, 9.8 * MM).any()
 
 
 def test_a_moving_piston_is_stopped_early_by_the_lead_prediction():
@@ -49,7 +49,18 @@ def test_a_moving_piston_is_stopped_early_by_the_lead_prediction():
         tracker.observe(k * 1e-3, 5 * MM + 0.1 * k * 1e-3)
     assert tracker.v_est == pytest.approx(0.1, rel=0.01)
     x_now = 5 * MM + 0.1 * 49e-3
-    assert not tracker.valves_for(x_now + 1.5 * MM, x_now)[[SL, BL]].any()  # 2 mm predicted
+    assert not tracker.valves_for(0.05, x_now + 1.5 * MM, x_now)[[SL, BL]].any()  # 2 mm predicted
+
+
+def test_a_piston_that_does_not_move_with_the_small_valve_open_gets_the_big_one_too():
+    tracker = PositionController(ControlParams(t_breakaway=0.05, v_still=2e-3, band_big=1 * MM))
+    for k in range(11):  # 0.7 mm to go, held by friction: nothing moves for 50 ms
+        tracker.observe(k * 0.005, 10 * MM)
+        open_ = tracker.valves_for(k * 0.005, 9.3 * MM, 10 * MM)
+        assert open_[SE] and open_[BE] == (k * 0.005 >= 0.05)
+    for k in range(11, 20):  # broken away at 20 mm/s: the small valve alone again
+        tracker.observe(k * 0.005, 10 * MM - 0.02 * (k - 10) * 0.005)
+    assert list(tracker.valves_for(0.1, 9.3 * MM, 9.9 * MM)) == [False, False, True, False]
 
 
 def test_open_valve_gets_pull_in_duty_then_hold_duty_compensated_for_supply_voltage():
@@ -144,3 +155,18 @@ def test_bad_profile_is_an_error_naming_file_and_key(tmp_path, text, names):
     with pytest.raises(ConfigError) as err:
         load_profile(f)
     assert str(f) in str(err.value) and names in str(err.value)
+
+
+def test_a_signal_that_never_comes_is_a_fault_after_the_start_up_time():
+    watch = FaultWatch(WatchParams(t_timeout=0.05, t_startup=1.0), t0=0.0)
+    watch.sensors(0.5, {"x_pst": 0.0})
+    watch.tick(0.54)
+    watch.tick(0.99)
+    assert watch.fault is not None and "x_pst" in watch.fault.detail  # came once, then silent
+    watch = FaultWatch(WatchParams(t_timeout=0.05, t_startup=1.0), t0=0.0)
+    for k in range(100):
+        watch.sensors(k * 0.01, {"x_pst": 0.0})
+        watch.tick(k * 0.01)
+    assert watch.fault is None  # p_ch not seen yet, start-up time not over
+    watch.tick(1.01)
+    assert watch.fault.kind == "sensor-timeout" and "p_ch" in watch.fault.detail

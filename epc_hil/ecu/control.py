@@ -4,8 +4,11 @@ The valves are switching valves: a duty cycle either pulls the armature in or it
 the controller chooses which valves are open, never a flow in between. It opens the load valves
 to move the piston out (more chamber pressure against the disc spring) and the exhaust valves to
 let it back; the small ones for fine moves, the big ones as well for fast moves; and all closed
-inside a dead band, where the piston's friction holds it. An open valve gets the full duty to
-pull in, then a lower hold duty (peak and hold) corrected for the sensed supply voltage.
+inside a dead band, where the piston's friction holds it. A piston at rest moves only once the
+pressure has crossed the friction band (Table 6), which a small valve alone takes long to do
+after a reversal; so when the piston stays still with a valve open, the big one helps it break
+away. An open valve gets the full duty to pull in, then a lower hold duty (peak and hold)
+corrected for the sensed supply voltage.
 """
 
 from dataclasses import dataclass
@@ -26,6 +29,8 @@ class ControlParams:
     band_start: float = 0.5e-3  # m: outside it, a held piston starts moving again
     band_big: float = 1.0e-3  # m: beyond it, the big valve of the direction opens as well
     t_lead: float = 0.015  # s: the error is taken at the position predicted this far ahead
+    v_still: float = 2e-3  # m/s: slower than this, the piston counts as standing still
+    t_breakaway: float = 0.05  # s: standing still this long with a valve open brings the big one in
     tau_v: float = 0.01  # s: low-pass time constant of the velocity estimate
     md_peak: float = 1.0  # duty that pulls an armature in
     t_peak: float = 0.02  # s: how long the pull-in duty lasts after a valve opens
@@ -36,8 +41,8 @@ class ControlParams:
             raise ValueError("need 0 < band_stop <= band_start < band_big")
         if not (0 < self.md_hold <= self.md_peak <= 1):
             raise ValueError("need 0 < md_hold <= md_peak <= 1")
-        if self.t_lead < 0 or self.tau_v <= 0 or self.t_peak < 0:
-            raise ValueError("t_lead and t_peak must be >= 0, tau_v > 0")
+        if self.t_lead < 0 or self.tau_v <= 0 or self.t_peak < 0 or self.t_breakaway < 0:
+            raise ValueError("t_lead, t_peak and t_breakaway must be >= 0, tau_v > 0")
 
 
 class PositionController:
@@ -49,6 +54,7 @@ class PositionController:
         self._t_prev = 0.0
         self.v_est = 0.0
         self._moving = False
+        self._still_since: float | None = None  # a valve is open but the piston does not move
         self._opened_at = np.full(len(VALVES), np.nan)  # when each open valve was opened
 
     def observe(self, t: float, x_pst: float) -> None:
@@ -59,17 +65,22 @@ class PositionController:
             self.v_est += min(1.0, dt / self.params.tau_v) * (v_raw - self.v_est)
         self._x_prev, self._t_prev = x_pst, t
 
-    def valves_for(self, x_set: float, x_pst: float) -> np.ndarray:
-        """Which valves to open (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
+    def valves_for(self, t: float, x_set: float, x_pst: float) -> np.ndarray:
+        """Which valves to open at ``t`` (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
         p = self.params
         error = x_set - (x_pst + self.v_est * p.t_lead)
         band = p.band_stop if self._moving else p.band_start
         open_ = np.zeros(len(VALVES), dtype=bool)
         self._moving = abs(error) > band
+        if not self._moving or abs(self.v_est) >= p.v_still:
+            self._still_since = None
+        elif self._still_since is None:
+            self._still_since = t
         if self._moving:
             small, big = (SL, BL) if error > 0 else (SE, BE)  # IC1: one direction only
+            breakaway = self._still_since is not None and t - self._still_since >= p.t_breakaway
             open_[small] = True
-            open_[big] = abs(error) > p.band_big
+            open_[big] = abs(error) > p.band_big or breakaway
         return open_
 
     def duties(self, t: float, open_: np.ndarray, U_sup: float = U_NOMINAL) -> np.ndarray:
@@ -86,4 +97,5 @@ class PositionController:
         """Close every valve and forget the motion state; returns the all-zero duties."""
         self._opened_at[:] = np.nan
         self._moving = False
+        self._still_since = None
         return np.zeros(len(VALVES))

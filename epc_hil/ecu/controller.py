@@ -90,7 +90,7 @@ class ClutchEcu:
             self.x_set = x_set
         if self.x_set is None:
             return self.tracker.release()
-        open_ = self.tracker.valves_for(self.x_set, x_pst)
+        open_ = self.tracker.valves_for(t, self.x_set, x_pst)
         return self.tracker.duties(t, open_, self._U_sup())
 
     def _U_sup(self) -> float:

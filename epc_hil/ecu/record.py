@@ -16,14 +16,22 @@ class Record:
     def __init__(self):
         self._rows: list[tuple] = []
         self.phases: list[tuple[float, str]] = []
+        self.t_offset = 0.0  # s added to every time, so that runs follow each other on one axis
 
     def add(self, t: float, x_set: float | None, seen: dict[str, float], md: np.ndarray,
             phase: str) -> None:
         nan = float("nan")
+        t += self.t_offset
         values = [seen.get(n, nan) for n in ("x_pst", "p_ch") + CURRENTS]
         self._rows.append((t, nan if x_set is None else x_set, *values, *md))
         if not self.phases or self.phases[-1][1] != phase:
             self.phases.append((t, phase))
+
+    def new_run(self, t_offset: float, label: str) -> None:
+        """Continue on the same axis from ``t_offset`` with a run named ``label``."""
+        self._rows.append((float("nan"),) * len(COLUMNS))  # lines do not join across the gap
+        self.t_offset = t_offset
+        self.phases.append((t_offset, label))
 
     def __len__(self):
         return len(self._rows)

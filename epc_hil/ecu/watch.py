@@ -13,6 +13,7 @@ class WatchParams:
     """Limits of the input monitoring, SI units."""
 
     t_timeout: float = 0.05  # s: longest gap between valid frames of a watched signal
+    t_startup: float = 5.0  # s: longest wait for a watched signal's first valid frame
     n_protection: int = 3  # consecutive end-to-end failures of one message that make a fault
     p_ch_min: float = 0.7e5  # Pa: below ambient's IC2 minimum (0.92e5) with margin
     p_ch_max: float = 13.0e5  # Pa: above supply's IC2 maximum (12e5) with margin
@@ -21,8 +22,8 @@ class WatchParams:
     x_pst_max: float = 0.030  # m: nor beyond its full stroke
 
     def __post_init__(self):
-        if self.t_timeout <= 0 or self.n_protection < 1:
-            raise ValueError("need t_timeout > 0 and n_protection >= 1")
+        if self.t_timeout <= 0 or self.t_startup <= 0 or self.n_protection < 1:
+            raise ValueError("need t_timeout > 0, t_startup > 0 and n_protection >= 1")
         if not (self.p_ch_min < self.p_ch_max and self.x_pst_min < self.x_pst_max):
             raise ValueError("need p_ch_min < p_ch_max and x_pst_min < x_pst_max")
 
@@ -49,7 +50,8 @@ class FaultWatch:
     def __init__(self, params: WatchParams, t0: float):
         self.params = params
         self.fault: Fault | None = None
-        self._last = {name: t0 for name in WATCHED}  # start-up counts as the last valid frame
+        self._t0 = t0
+        self._last: dict[str, float] = {}  # arrival of each watched signal's newest valid frame
         self._failures: dict[str, int] = {}
 
     def _latch(self, kind: str, t: float, detail: str) -> None:
@@ -83,7 +85,12 @@ class FaultWatch:
             self._latch("protection", t, f"{n} consecutive failed frames of {message} ({why})")
 
     def tick(self, t: float) -> None:
-        """Check the timeouts at ``t``."""
-        for name, t_last in self._last.items():
-            if t - t_last > self.params.t_timeout:
-                self._latch("sensor-timeout", t, f"no valid {name} for {(t - t_last) * 1e3:.0f} ms")
+        """Check the timeouts at ``t``: the cyclic one once a signal has come (the bus and the
+        actuator may start after the ECU), the start-up one until then."""
+        p = self.params
+        for name in WATCHED:
+            if name in self._last:
+                if t - self._last[name] > p.t_timeout:
+                    self._latch("sensor-timeout", t, f"no valid {name} for {(t - self._last[name]) * 1e3:.0f} ms")
+            elif t - self._t0 > p.t_startup:
+                self._latch("sensor-timeout", t, f"no valid {name} within {p.t_startup:g} s of start-up")

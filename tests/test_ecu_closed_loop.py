@@ -1,0 +1,136 @@
+"""The reference ECU closing the loop with the emulator over an in-process virtual bus, on the
+virtual clock: the set-points it reaches, how it uses its valves, the gear-shift cycle, and what
+it does under the fault scenarios. Times are simulated time."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from epc_hil.ecu.control import BE, BL, SE, SL
+from epc_hil.ecu.shift import PHASES, ShiftParams
+from epc_hil.plant.params import load_params
+from epc_hil.plant.state import P_CH, X_PST
+from epc_hil.scenarios.closed_loop import run_closed_loop
+from epc_hil.scenarios.format import load_scenario, parse_scenario
+from epc_hil.scenarios.runner import EXAMPLES, offline_stepper
+
+MM = 1e-3
+TOLERANCE = 0.6 * MM  # a held set-point: the tracker's start band (0.5 mm) and the sensor's step
+
+
+class Run:
+    """A closed-loop run, sampled every period: plant time, position, pressure, applied duties."""
+
+    def __init__(self, scenario):
+        self.rows, self.node = [], None
+        self.outcome = run_closed_loop(scenario, offline_stepper(load_params()), on_period=self._sample)
+        t, x, p, *u = np.array(self.rows).T
+        self.t, self.x_pst, self.p_ch, self.u = t, x, p, np.array(u).T
+        self.ecu = self.node.ecu
+
+    def _sample(self, emulator, node):
+        self.node = node
+        s = emulator.stepper
+        self.rows.append((s.t, s.x[X_PST], s.x[P_CH], *emulator.u))
+
+    def between(self, a: float, b: float) -> np.ndarray:
+        return (self.t >= a) & (self.t < b)
+
+
+def closed_loop(duration: float, ecu: dict, **more) -> Run:
+    return Run(parse_scenario({"name": "closed loop", "description": "the reference ECU alone", "duration": duration,
+                               "ecu": ecu, **more}, Path("closed-loop test")))
+
+
+@pytest.fixture(scope="module")
+def set_point_run():
+    steps = [(0.05, 12.0), (0.8, 4.0), (1.6, 8.0), (2.4, 15.0), (3.2, 14.2), (3.8, 13.4)]
+    run = closed_loop(4.4, {"step": [{"at": at, "setpoint_mm": mm} for at, mm in steps]})
+    return run, steps + [(4.4, None)]
+
+
+@pytest.mark.parametrize("k, reach_within", [(0, 0.3), (1, 0.6), (2, 0.4), (3, 0.4), (4, 0.3), (5, 0.3)])
+def test_set_point_is_reached_in_time_and_held_with_all_valves_closed(set_point_run, k, reach_within):
+    run, steps = set_point_run
+    (at, mm), (next_at, _) = steps[k], steps[k + 1]
+    error = np.abs(run.x_pst - mm * MM)
+    window = run.between(at, next_at)
+    reached = run.t[window & (error <= TOLERANCE)]
+    assert reached.size and reached[0] - at <= reach_within, f"{mm} mm not reached within {reach_within} s"
+    settled = run.between(reached[0] + 0.1, next_at)
+    assert error[settled].max() <= TOLERANCE
+    assert not run.u[run.between(next_at - 0.1, next_at)].any()  # held by friction, not by valves
+
+
+def test_load_and_exhaust_valves_are_never_open_together(set_point_run):
+    run, _ = set_point_run
+    loading = run.u[:, [SL, BL]].any(axis=1)
+    exhausting = run.u[:, [SE, BE]].any(axis=1)
+    assert loading.any() and exhausting.any()
+    assert not (loading & exhausting).any()  # IC1
+
+
+def test_big_valves_move_far_the_small_ones_alone_make_a_fine_step_on_in_one_direction(set_point_run):
+    run, _ = set_point_run
+    far_out, far_in = run.between(0.05, 0.8), run.between(0.8, 1.6)  # 0 -> 12 mm, 12 -> 4 mm
+    assert run.u[far_out, BL].any() and run.u[far_in, BE].any()
+    fine_in = run.between(3.8, 4.4)  # 14.2 -> 13.4 mm, after moving in already
+    assert run.u[fine_in, SE].any()
+    assert not run.u[fine_in][:, [BL, BE]].any()
+
+
+def test_a_fine_reversal_gets_the_big_valve_to_break_the_piston_away(set_point_run):
+    run, _ = set_point_run
+    reversal = run.between(3.2, 3.8)  # 15 -> 14.2 mm right after moving out: the friction band
+    assert run.u[reversal, BE].any()
+    first_small, first_big = (run.t[reversal & (run.u[:, k] > 0)][0] for k in (SE, BE))
+    assert first_big - first_small >= 0.05  # only once the small one alone did not move it
+
+
+@pytest.fixture(scope="module")
+def shift_run():
+    return closed_loop(3.5, {"step": [{"at": 0.1, "shift": True}]})
+
+
+def test_gear_shift_runs_every_phase_in_order_and_completes_within_2_5_s(shift_run):
+    (shift,) = shift_run.ecu.shifts
+    assert shift.done and list(shift.started) == list(PHASES)
+    assert shift.done_at - shift.started["disengage"] <= 2.5
+    assert shift.started["hold"] - shift.started["disengage"] <= 0.4  # disengaging is the fast part
+    assert shift.started["engage-slow"] - shift.started["engage-fast"] <= 0.8
+    assert shift.started["vent"] - shift.started["engage-slow"] >= ShiftParams().t_slow
+
+
+def test_gear_shift_opens_the_clutch_fully_without_overshoot_and_ends_closed_and_vented(shift_run):
+    p = ShiftParams()
+    (shift,) = shift_run.ecu.shifts
+    held = shift_run.between(shift.started["hold"] + 0.05, shift.started["engage-fast"])
+    assert np.abs(shift_run.x_pst[held] - p.x_open).max() <= TOLERANCE
+    assert shift_run.x_pst.max() <= p.x_open + 1 * MM
+    end = shift_run.between(shift.done_at + 0.05, np.inf)
+    assert shift_run.x_pst[end].max() <= 0.3 * MM and shift_run.p_ch[end].max() <= p.p_vented
+    assert not shift_run.u[end].any() and shift_run.ecu.phase == "engaged"
+
+
+@pytest.mark.parametrize("name, fault", [
+    ("pressure-sensor-fails", "implausible-pressure"),
+    ("chamber-frames-lost", "sensor-timeout"),
+    ("chamber-crc-corrupt", "protection"),
+    ("chamber-counter-frozen", "protection"),
+    ("bus-disturbed-tolerated", None),
+])
+def test_fault_scenario_passes_with_the_expected_ecu_verdict(name, fault):
+    run = Run(load_scenario(EXAMPLES / f"{name}.toml"))
+    failed = [v for v in run.outcome.verdicts if not v.passed]
+    assert run.outcome.error is None and not failed, failed
+    assert (run.ecu.fault.kind if run.ecu.fault else None) == fault
+    if fault is not None:
+        after = run.t >= run.ecu.fault.t + 0.006  # the command frame after the fault arrived
+        assert not run.u[after].any()
+
+
+def test_a_drifting_position_reading_is_caught_once_it_leaves_the_plausible_range():
+    run = Run(load_scenario(EXAMPLES / "position-sensor-drift.toml"))
+    assert run.ecu.fault.kind == "implausible-position" and "x_pst = 30." in run.ecu.fault.detail
+    assert not run.u[run.t >= run.ecu.fault.t + 0.006].any()
