@@ -43,6 +43,8 @@ def add_subparser(subparsers) -> None:
                         help="stop once the last step has run and the last shift is engaged")
     parser.add_argument("--sensor-timeout", type=seconds, default=WatchParams.t_timeout,
                         metavar="T", help="longest sensor silence before a fault (default: 50ms)")
+    parser.add_argument("--startup-timeout", type=seconds, default=WatchParams.t_startup,
+                        metavar="T", help="longest wait for the first sensor frames (default: 5s)")
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
     parser.set_defaults(func=_run)
 
@@ -69,7 +71,8 @@ def _open_bus(args) -> can.BusABC:
 def _run(args) -> int:
     program, shift = _program(args)
     codec = EcuCodec(load(args.dbc, args.mapping))
-    ecu = ClutchEcu(program, EcuParams(shift=shift, watch=WatchParams(t_timeout=args.sensor_timeout)))
+    watch = WatchParams(t_timeout=args.sensor_timeout, t_startup=args.startup_timeout)
+    ecu = ClutchEcu(program, EcuParams(shift=shift, watch=watch))
     bus = _open_bus(args)
     node = EcuNode(bus, ecu, codec)
     stopped = []
