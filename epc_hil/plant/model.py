@@ -97,7 +97,21 @@ def orifice_flow(p_in, T_in, p_out, A, alpha, kappa, R_gas, P_lin):
 @jit
 def load_force(x_pst, load_x, load_F, scale):
     """Clutch disc-spring centre characteristic (Fig. 3): the table, held flat beyond its ends."""
-    return scale * np.interp(x_pst, load_x, load_F)
+    # Bisection by hand: numba's np.interp on a scalar costs about 0.5 us, 40 times this.
+    n = load_x.size
+    if x_pst <= load_x[0]:
+        return scale * load_F[0]
+    if x_pst >= load_x[n - 1]:
+        return scale * load_F[n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if load_x[mid] <= x_pst:
+            lo = mid
+        else:
+            hi = mid
+    w = (x_pst - load_x[lo]) / (load_x[hi] - load_x[lo])
+    return scale * (load_F[lo] + w * (load_F[hi] - load_F[lo]))
 
 
 @jit
@@ -161,6 +175,14 @@ def rhs(x, u, d, p, load_x, load_F, dxdt):
     """dx/dt of the whole 16-state model (eqs. 56-77) into ``dxdt``; allocates nothing."""
     for k in range(N_VALVES):
         valve_rhs(k, x, u[k], d[U_SUP], p, dxdt)
+    chamber_rhs(x, d, p, dxdt)
+    dxdt[V_PST] = piston_acceleration(x[X_PST], x[V_PST], x[P_CH], d[P_AMB], p, load_x, load_F)
+    dxdt[X_PST] = x[V_PST]
+
+
+@jit
+def chamber_rhs(x, d, p, dxdt):
+    """Gas mass and pressure rates of the chamber into dxdt[M_CH], dxdt[P_CH]."""
     m_ch, p_ch, v_pst, x_pst = x[M_CH], x[P_CH], x[V_PST], x[X_PST]
     T_ch = chamber_temperature(m_ch, p_ch, x_pst, p)
     kappa, A_pst = p[P.KAPPA], p[P.A_PST]
@@ -171,22 +193,26 @@ def rhs(x, u, d, p, load_x, load_F, dxdt):
     dxdt[M_CH] = r_in - r_out  # eq. (2)
     dxdt[P_CH] = (kappa * p[P.R_GAS] / vol * (d[T_SUP] * r_in - T_ch * r_out)
                   - kappa * p_ch * A_pst * v_pst / vol - (kappa - 1.0) * Q / vol)  # eqs. (30)-(32)
-    dxdt[V_PST] = piston_acceleration(x_pst, v_pst, p_ch, d[P_AMB], p, load_x, load_F)
-    dxdt[X_PST] = v_pst
 
 
 @jit
 def piston_acceleration(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
     """m_pst dv/dt = F_p + F_hsp - F_dmp - F_lim - F_load - F_fr (eqs. 11-12, 33-37, Tables 5-6)."""
+    F_other, F_max = piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F)
+    m = p[P.M_PST]
+    return (F_other - friction_force(v_pst, F_other, F_max, m, p[P.V_STICK], p[P.TAU_STICK])) / m
+
+
+@jit
+def piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
+    """(F_other, F_max): every piston force but friction, and the friction's magnitude (Table 6)."""
     gauge_force = (p_ch - p_amb) * p[P.A_PST]
     F_other = (gauge_force
                + p[P.C_HSP] * (p[P.X_HSP0] - x_pst)
                - p[P.K_PST] * v_pst
                - stop_force(x_pst, v_pst, p[P.X_LIM1_PST], p[P.X_LIM2_PST], p[P.C_PST], p[P.K_STOP_PST])
                - load_force(x_pst, load_x, load_F, p[P.LOAD_SCALE]))
-    F_max = p[P.MU_PST] * abs(gauge_force)
-    m = p[P.M_PST]
-    return (F_other - friction_force(v_pst, F_other, F_max, m, p[P.V_STICK], p[P.TAU_STICK])) / m
+    return F_other, p[P.MU_PST] * abs(gauge_force)
 
 
 @jit
