@@ -40,7 +40,8 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--duration", type=seconds, default=float("inf"), metavar="T",
                         help="stop after T (default: when stopped, or --until-done)")
     parser.add_argument("--until-done", action="store_true",
-                        help="stop once the last step has run and the last shift is engaged")
+                        help="stop once the last step has run and the last shift is engaged, "
+                        "or a fault has stopped the ECU")
     parser.add_argument("--sensor-timeout", type=seconds, default=WatchParams.t_timeout,
                         metavar="T", help="longest sensor silence before a fault (default: 50ms)")
     parser.add_argument("--startup-timeout", type=seconds, default=WatchParams.t_startup,
@@ -103,8 +104,8 @@ def _run(args) -> int:
 
 def _summary(node: EcuNode, t: float) -> str:
     ecu = node.ecu
-    lines = [f"ecu summary: {t:.3f} s, {node.frames_out} command frames out, frames in: "
-             + ", ".join(f"{k} {v}" for k, v in node.codec.counts.items() if v)]
+    frames_in = ", ".join(f"{k} {v}" for k, v in node.codec.counts.items() if v) or "none"
+    lines = [f"ecu summary: {t:.3f} s, {node.frames_out} command frames out, frames in: {frames_in}"]
     lines += [f"  shift {k}: {shift}" for k, shift in enumerate(ecu.shifts, 1)]
     lines.append(f"  fault: {ecu.fault}" if ecu.fault else "  no fault")
     return "\n".join(lines)

@@ -57,8 +57,9 @@ class ClutchEcu:
 
     @property
     def finished(self) -> bool:
-        """Every step has started and no shift is still running."""
-        return self._next == len(self.program) and self._shift is None
+        """Nothing more will happen: every step has started and no shift is still running, or
+        a fault has stopped the ECU."""
+        return self.fault is not None or (self._next == len(self.program) and self._shift is None)
 
     def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
         """A valid sensor frame ``message`` with its values (SI, plant signal names)."""

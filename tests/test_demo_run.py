@@ -1,0 +1,26 @@
+"""``epc-hil demo`` from start to end: real time, three shifts, a fault, a summary and a plot."""
+
+import re
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+def test_demo_shifts_three_times_passes_its_fault_scenario_and_writes_the_plot(tmp_path):
+    plot = tmp_path / "out" / "demo.png"
+    started = time.monotonic()
+    run = subprocess.run([sys.executable, "-m", "epc_hil", "demo", "--plot", str(plot)],
+                         capture_output=True, text=True, timeout=120)
+    took = time.monotonic() - started
+    out = run.stdout
+    assert run.returncode == 0, out + run.stderr
+    assert took < 60.0
+    assert len(re.findall(r"gear shift \d: done in [\d.]+ s", out)) == 3
+    assert re.search(r"\[shifts +\d+\.\d+ s\] disengage +x_pst", out)  # live lines while it runs
+    assert "FAULT implausible-pressure" in out and "PASSED" in out and "FAIL " not in out
+    assert plot.stat().st_size > 20_000 and plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"plot: {plot}" in out
