@@ -44,3 +44,13 @@ def test_with_a_harmless_fault_instead_the_ecu_moves_on_and_the_scenario_fails(n
     outcome = run(dataclasses.replace(scenario, events=(harmless,)))
     failed = {v.name for v in outcome.verdicts if not v.passed}
     assert "the ECU no longer moves the clutch: the piston stays near 12 mm" in failed
+
+
+TOLERATED = {"bus-disturbed-tolerated"}  # its point: faults the ECU must ride through
+
+
+@pytest.mark.parametrize("path", [f for f in FILES if f.stem not in TOLERATED], ids=lambda f: f.stem)
+def test_without_its_faults_an_example_fails(path):
+    """Each example's expectations see its faults: the same run without them fails."""
+    scenario = load_scenario(path)
+    assert not run(dataclasses.replace(scenario, events=())).passed
