@@ -38,6 +38,7 @@ from epc_hil.scenarios.runner import EXAMPLES
 DEFAULT_SCENARIO = EXAMPLES / "pressure-sensor-fails.toml"
 SHIFT_GAP = 0.3  # s between the end of one gear shift and the start of the next
 MAX_SHIFT_TIME = 5.0  # s a shift may take before the demo gives up on it
+GIL_SWITCH = 2e-4  # s
 _channels = itertools.count()
 
 
@@ -94,7 +95,11 @@ def _emulator(bus: can.BusABC, matrix, period: float, scenario=None) -> Emulator
 
 def _run_pair(emulator: Emulator, node: EcuNode, live: _Live, duration: float,
               until_finished: bool) -> float:
-    """The emulator in a thread and the ECU here, until the ECU is done; the ECU's time run."""
+    """The emulator in a thread and the ECU here, until the ECU is done; the time run.
+
+    The ECU reads the emulator's simulated time: on a machine too loaded to keep real time, the
+    plant and the controller then slow down alike (the overruns say so) and a scenario's events
+    and the ECU's program stay in the order the file gives them."""
     failure: list[BaseException] = []
 
     def plant():
@@ -107,7 +112,7 @@ def _run_pair(emulator: Emulator, node: EcuNode, live: _Live, duration: float,
     thread.start()
     try:
         t = node.run(duration, until_finished=until_finished, on_tick=live,
-                     stop=lambda: not thread.is_alive())
+                     stop=lambda: not thread.is_alive(), clock=lambda: emulator.stepper.t)
     finally:
         emulator.stop("demo run over")
         thread.join(timeout=5.0)
@@ -125,6 +130,9 @@ def _pair(matrix, period: float, ecu: ClutchEcu, record: Record, scenario=None):
 
 
 def _demo(args) -> int:
+    # Two real-time loops share one interpreter: hand the GIL over well within a period, not
+    # after Python's default 5 ms, or each loop would make the other late by that much.
+    sys.setswitchinterval(GIL_SWITCH)
     matrix = load()
     scenario = load_scenario(args.scenario)
     if scenario.ecu is None:

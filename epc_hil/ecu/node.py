@@ -74,12 +74,17 @@ class EcuNode:
 
     def run(self, duration: float = float("inf"), period: float | None = None,
             until_finished: bool = False, on_tick: Callable[["EcuNode", float], None] | None = None,
-            stop: Callable[[], bool] = lambda: False) -> float:
+            stop: Callable[[], bool] = lambda: False, clock: Callable[[], float] | None = None) -> float:
         """Tick every ``period`` s of the monotonic clock (sleep-paced: a controller's few
-        milliseconds of jitter are what real ECUs have too); returns the time run."""
+        milliseconds of jitter are what real ECUs have too); returns the time run.
+
+        ``clock`` gives the ECU's time (default: seconds since the start); a test bench sharing
+        one machine with the emulator may hand it the emulator's simulated time instead.
+        """
         period = period or self.period
         t0 = next_at = time.monotonic()
-        t = 0.0
+        clock = clock or (lambda: time.monotonic() - t0)
+        t = clock()
         while t < duration and not stop() and not (until_finished and self.ecu.finished):
             self.tick(t)
             if on_tick is not None:
@@ -88,5 +93,5 @@ class EcuNode:
             now = time.monotonic()
             next_at = max(next_at, now)  # late: resynchronise rather than burst frames
             time.sleep(next_at - now)
-            t = time.monotonic() - t0
+            t = clock()
         return t
