@@ -1,7 +1,12 @@
 import can
 import pytest
 
+from epc_hil.codec import PlantCodec
+from epc_hil.plant.params import load_params
+from epc_hil.runtime.build import initial_state, make_stepper
 from epc_hil.runtime.bus import CAN_ERR_BUSOFF, BusLink
+from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.loop import Emulator
 
 
 class FlakyBus(can.BusABC):
@@ -134,3 +139,34 @@ def test_error_frames_and_bus_off_are_counted_not_passed_on(rig):
     assert link.counts["error_frames"] == 2 and link.counts["bus_off"] == 1
     assert link.up
     assert "bus-off" in events[-1][1]
+
+
+def test_the_plant_runs_on_while_the_bus_is_gone_and_frames_resume_after_reconnecting(rig):
+    adapter, link, peer, events = rig
+    stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
+    emulator = Emulator(link, PlantCodec(seed=0), stepper, VirtualClock(1e-3))
+
+    def frames_at_peer():
+        n = 0
+        while peer.recv(timeout=0) is not None:
+            n += 1
+        return n
+
+    for _ in range(50):
+        emulator.step()
+    assert frames_at_peer() > 10
+    adapter.opened[-1].broken, adapter.present = True, False
+    for _ in range(500):
+        emulator.step()
+    assert stepper.t == pytest.approx(0.55)
+    assert not link.up and frames_at_peer() == 0
+    assert link.counts["dropped_while_down"] > 50
+    adapter.present = True
+    while not link.up and stepper.t < 10.0:
+        emulator.step()
+    assert link.up
+    for _ in range(50):
+        emulator.step()
+    assert frames_at_peer() > 10
+    bus = emulator.summary()["bus"]
+    assert bus["disconnects"] == 1 and bus["reconnects"] == 1

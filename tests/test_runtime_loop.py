@@ -1,0 +1,226 @@
+"""The period loop on the virtual clock and python-can's virtual bus, with an ECU on the far end."""
+
+import can
+import numpy as np
+import pytest
+
+from epc_hil.codec import EcuCodec, PlantCodec, load
+from epc_hil.codec.frames import CRC_ERROR
+from epc_hil.plant.params import load_params
+from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, P_CH, SIGNAL_NAMES, U_SUP
+from epc_hil.runtime.build import initial_state, make_stepper
+from epc_hil.runtime.bus import BusLink
+from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.log import FrameLog
+from epc_hil.runtime.loop import Emulator
+
+PERIOD = 1e-3
+P_CH_SIGNAL = SIGNAL_NAMES.index("p_ch")
+MATRIX = load()
+
+
+def duties(**md):
+    u = np.zeros(len(INPUT_NAMES))
+    for name, value in md.items():
+        u[INPUT_NAMES.index(name)] = value
+    return u
+
+
+class Bench:
+    """The emulator and an ECU on one virtual channel, stepped together period by period."""
+
+    def __init__(self, channel, scenario=None, log=None):
+        self.events = []
+        link = BusLink(lambda: can.Bus(interface="virtual", channel=channel),
+                       lambda t, text: self.events.append(text))
+        stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
+        self.emulator = Emulator(link, PlantCodec(MATRIX, seed=0), stepper, VirtualClock(PERIOD),
+                                 scenario=scenario, frame_log=FrameLog(log) if log else None)
+        self.ecu = EcuCodec(MATRIX)
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.received: list[can.Message] = []
+        self.sent_at: dict[str, float] = {}  # boundary of each message's newest frame
+
+    @property
+    def t(self) -> float:
+        return self.emulator.stepper.t
+
+    def step(self, u=None, send=()):
+        """One period: the ECU sends its due commands (and ``send``), then the emulator's
+        boundary; the ECU takes in what came back."""
+        if u is not None:
+            for frame in self.ecu.frames_due(self.t, u):
+                self.bus.send(frame)
+        for frame in send:
+            self.bus.send(frame)
+        self.emulator.step()
+        self.names = []
+        while (msg := self.bus.recv(timeout=0)) is not None:
+            self.received.append(msg)
+            self.names.append(self.emulator.codec.message_of(msg))
+            self.sent_at[self.names[-1]] = self.t - PERIOD
+            self.ecu.receive(msg, self.t)
+
+    def run(self, seconds, u=None):
+        for _ in range(round(seconds / PERIOD)):
+            self.step(u)
+
+    def close(self):
+        self.emulator.close()
+        self.bus.shutdown()
+
+
+@pytest.fixture
+def bench(request):
+    b = Bench(request.node.name)
+    yield b
+    b.close()
+
+
+def test_opening_the_load_valves_raises_the_pressure_frame_and_the_exhaust_valves_lower_it(bench):
+    bench.run(0.02, duties())
+    p_rest = bench.ecu.value("p_ch")
+    assert p_rest == pytest.approx(1e5, rel=0.02)
+    bench.run(0.15, duties(md_sl=1.0, md_bl=1.0))
+    p_loaded = bench.ecu.value("p_ch")
+    assert p_loaded > p_rest + 1.5e5
+    bench.run(0.25, duties(md_se=1.0, md_be=1.0))
+    assert bench.ecu.value("p_ch") < p_loaded - 1.0e5
+    while "EPC_Chamber" not in bench.names:
+        bench.step(duties(md_se=1.0, md_be=1.0))
+    # The frame carries the plant's pressure at its boundary, to the DBC's resolution (1 mbar).
+    assert bench.ecu.value("p_ch") == pytest.approx(bench.emulator.signals[P_CH_SIGNAL], abs=600.0)
+
+
+def test_a_command_received_during_period_k_shows_in_the_frames_sent_at_the_end_of_k_plus_1(bench):
+    voltages = MATRIX.messages["EPC_Voltages"]
+    k = round((voltages.phase + voltages.cycle_time) / PERIOD) - 2  # its second frame ends period k+1
+    bench.run((k + 1) * PERIOD, duties())  # boundaries 0..k done: this is period k
+    assert bench.ecu.value("u_term_sl") == 0.0
+    bench.step(send=bench.ecu.command_frames(duties(md_sl=0.6), bench.t))  # boundary k+1 takes it
+    assert "EPC_Voltages" not in bench.names
+    bench.step()  # boundary k+2, the end of period k+1
+    assert "EPC_Voltages" in bench.names
+    assert bench.ecu.value("u_term_sl") == pytest.approx(0.6 * D_NOMINAL[U_SUP], abs=0.5)
+    # The plant ran period k+1 with the new duty: the coil current at its end has risen.
+    assert bench.emulator.signals[SIGNAL_NAMES.index("i_sl")] > 0.01
+
+
+def test_the_command_timeout_switches_the_valves_off_and_the_status_frame_says_so(bench):
+    bench.run(0.1, duties(md_sl=0.6))
+    assert bench.emulator.u[0] == 0.6 and not bench.emulator.timed_out
+    assert bench.ecu.status["cmd_timed_out"] == 0
+    bench.run(0.06)  # the ECU falls silent: 50 ms later the power stages are off
+    assert bench.emulator.timed_out and not bench.emulator.u.any()
+    bench.run(0.1)
+    assert bench.ecu.status["cmd_timed_out"] == 1 and bench.ecu.status["cmd_timeouts"] == 1
+    assert bench.ecu.value("i_sl") < 0.01
+    assert bench.emulator.summary()["command_timeouts"] == 1
+
+
+def test_a_frame_with_a_wrong_crc_is_counted_as_a_protection_error_and_not_applied(bench):
+    bench.run(0.02, duties())
+    (bad,) = bench.ecu.command_frames(duties(md_sl=1.0), bench.t)
+    bad.data[0] ^= 0xFF
+    bench.step(send=[bad])
+    bench.step(duties())
+    assert not bench.emulator.u.any()
+    bench.run(0.1, duties())
+    summary = bench.emulator.summary()
+    assert summary["frames_in"][CRC_ERROR] == 1
+    # The good frame after it skips the counter value the bad one used: counted as well.
+    assert summary["protection_errors"] == 2
+    assert bench.ecu.status["protection_errors"] == 2
+
+
+def test_the_status_frames_carry_simulated_time_run_state_and_real_time_factor(bench):
+    bench.run(0.25, duties())
+    s = bench.ecu.status
+    assert s["sim_time"] == pytest.approx(bench.sent_at["EPC_Status"], abs=1e-3)
+    assert s["run_state"] == "Running"
+    assert s["rt_factor"] == pytest.approx(1.0, abs=0.01)
+    assert s["overruns"] == 0 and s["active_faults"] == 0
+
+
+def test_pause_holds_the_plant_and_run_resumes_it(bench):
+    bench.run(0.03, duties(md_sl=1.0))
+    bench.step(duties(md_sl=1.0), send=[bench.ecu.control_frame("Pause", t=bench.t)])
+    t_paused = bench.t
+    bench.run(0.2, duties(md_sl=1.0))
+    assert bench.t == t_paused
+    assert bench.ecu.status["run_state"] == "Paused"
+    bench.step(duties(md_sl=1.0), send=[bench.ecu.control_frame("Run", t=bench.t)])
+    bench.run(0.01, duties(md_sl=1.0))
+    assert bench.t == pytest.approx(t_paused + 0.011)
+
+
+def test_reset_puts_the_plant_back_to_its_start(bench):
+    x0 = bench.emulator.stepper.x.copy()
+    bench.run(0.1, duties(md_sl=1.0, md_bl=1.0))
+    assert bench.emulator.stepper.x[P_CH] > x0[P_CH] + 1e5
+    bench.step(send=[bench.ecu.control_frame("Reset", t=bench.t)])
+    assert bench.emulator.stepper.x[P_CH] == pytest.approx(x0[P_CH], rel=1e-3)
+    assert bench.emulator.timed_out  # a power cycle: the command is forgotten too
+
+
+class SupplyDip:
+    """A scenario hook that lowers the supply voltage from 50 ms on and flags an electric fault."""
+
+    def __init__(self):
+        self.fault_bits, self.times, self.events = 0, [], []
+
+    def start(self, stepper, codec, d):
+        self.started_with = d.copy()
+
+    def step(self, t, d):
+        self.times.append(t)
+        if t >= 0.05:
+            d[U_SUP], self.fault_bits = 18.0, 1 << 2
+
+    def sense(self, t, signals):
+        return signals
+
+    def transmit(self, t, frames):
+        return frames
+
+    def trigger(self, t, event):
+        self.events.append((t, event))
+
+
+def test_the_scenario_is_called_every_period_and_its_faults_reach_the_frames(request):
+    hook = SupplyDip()
+    b = Bench(request.node.name, scenario=hook)
+    try:
+        b.run(0.03, duties())
+        assert b.ecu.value("U_sup") == pytest.approx(24.0, abs=0.01)
+        b.step(duties(), send=[b.ecu.control_frame("TriggerEvent", 7, t=b.t)])
+        b.run(0.2, duties())
+        assert b.ecu.value("U_sup") == pytest.approx(18.0, abs=0.01)
+        assert b.ecu.status["active_faults"] == 4
+        assert hook.times == pytest.approx([PERIOD * k for k in range(len(hook.times))])
+        assert [e for _, e in hook.events] == [7]
+        np.testing.assert_array_equal(hook.started_with, D_NOMINAL)
+    finally:
+        b.close()
+
+
+def _scripted_run(channel, log):
+    b = Bench(channel, log=log)
+    try:
+        b.run(0.05, duties(md_sl=0.8))
+        b.run(0.05, duties(md_bl=1.0))
+        b.run(0.1, duties(md_se=0.5, md_be=0.5))
+        return [(m.arbitration_id, bytes(m.data)) for m in b.received]
+    finally:
+        b.close()
+
+
+def test_two_runs_on_the_virtual_clock_give_the_same_frames_byte_for_byte(tmp_path):
+    first = _scripted_run("determinism", tmp_path / "a.blf")
+    second = _scripted_run("determinism", tmp_path / "b.blf")
+    assert len(first) > 80
+    assert first == second
+    logged = [[(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx) for m in can.LogReader(p)]
+              for p in (tmp_path / "a.blf", tmp_path / "b.blf")]
+    assert logged[0] == logged[1]
+    assert (tmp_path / "a.blf").read_bytes() == (tmp_path / "b.blf").read_bytes()
