@@ -44,9 +44,10 @@ def test_and_binds_tighter_than_or_and_not_negates():
 
 
 def test_margin_is_the_distance_to_flipping():
-    assert cond("x_pst < 0.021").margin(sample(x_pst=0.020)) == pytest.approx(0.001)
-    assert cond("x_pst < 0.021 and p_ch > 0").margin(sample(x_pst=0.020, p_ch=3e5)) == pytest.approx(0.001)
-    assert cond("not x_pst < 0.021").margin(sample(x_pst=0.020)) == pytest.approx(-0.001)
+    assert cond("x_pst < 0.021").evaluate(sample(x_pst=0.020)) == (True, pytest.approx(0.001))
+    assert cond("x_pst < 0.021 and p_ch > 0").evaluate(sample(x_pst=0.020, p_ch=3e5)) == (True, pytest.approx(0.001))
+    assert cond("not x_pst < 0.021").evaluate(sample(x_pst=0.020)) == (False, pytest.approx(-0.001))
+    assert cond("x_pst > 0.021 or p_ch > 2e5").evaluate(sample(x_pst=0.020, p_ch=1e5)) == (False, pytest.approx(-0.001))
 
 
 def test_arithmetic_and_abs_in_terms():

@@ -45,7 +45,8 @@ class ConditionError(ValueError):
 
 @dataclass(frozen=True)
 class Condition:
-    """A compiled condition: ``holds(sample)``, ``margin(sample)`` and the names it reads."""
+    """A compiled condition: ``holds(sample)``, ``evaluate(sample)`` (whether it holds, and
+    its margin) and the names it reads."""
 
     text: str
     names: tuple[str, ...]
@@ -53,9 +54,6 @@ class Condition:
 
     def holds(self, sample) -> bool:
         return self._eval(sample)[0]
-
-    def margin(self, sample) -> float:
-        return self._eval(sample)[1]
 
     def evaluate(self, sample) -> tuple[bool, float]:
         return self._eval(sample)

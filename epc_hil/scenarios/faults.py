@@ -81,18 +81,18 @@ class Param:
         below = value <= self.lo if self.lo_open else value < self.lo
         above = value >= self.hi if self.hi_open else value > self.hi
         if below or above:
-            lo = "(" if self.lo_open else "["
-            hi = ")" if self.hi_open else "]"
-            raise FaultParamError(key, f"{value!r} {self.unit} is outside {lo}{self.lo:g}, {self.hi:g}{hi}")
+            unit = f" {self.unit}" if self.unit else ""
+            raise FaultParamError(key, f"{value!r}{unit} is outside {self._interval()}")
         return value if integral else float(value)
+
+    def _interval(self) -> str:
+        lo = f"{'(' if self.lo_open or not math.isfinite(self.lo) else '['}{self.lo:g}"
+        hi = f"{self.hi:g}{')' if self.hi_open or not math.isfinite(self.hi) else ']'}"
+        return f"{lo}, {hi}"
 
     def describe(self) -> str:
         unit = f" [{self.unit}]" if self.unit else ""
-        limits = ""
-        if math.isfinite(self.lo) or math.isfinite(self.hi):
-            lo = f"{'(' if self.lo_open or not math.isfinite(self.lo) else '['}{self.lo:g}"
-            hi = f"{self.hi:g}{')' if self.hi_open or not math.isfinite(self.hi) else ']'}"
-            limits = f", in {lo}, {hi}"
+        limits = f", in {self._interval()}" if math.isfinite(self.lo) or math.isfinite(self.hi) else ""
         default = "" if self.default in (REQUIRED, None) else f", default {self.default!r}"
         return f"{self.doc}{unit}{limits}{default}"
 
