@@ -78,19 +78,20 @@ class Monitor:
             if holds and t <= opens + self.exp.within + _EPS:
                 self.became_true = (t, self._values(sample))
                 if not self.exp.hold:
-                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin()}")
+                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin(opens)}")
             elif t > opens + self.exp.within + _EPS:
                 self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else self._values(sample),
-                             f"still false at the deadline, {self.exp.within:g} s after {self._origin()}")
+                             f"still false at the deadline, {self.exp.within:g} s after {self._origin(opens)}")
             else:
                 self.last = (t, self._values(sample))
         elif not holds:
             t1 = self.became_true[0]
             self._decide(False, t, self._values(sample), f"true at {t1:.4f} s but false again at {t:.4f} s")
 
-    def _origin(self) -> str:
-        base = f"{self.exp.after!r}" if self.exp.after else "the start"
-        return base if self.exp.start == 0.0 else f"{self.exp.start:g} s after {base}"
+    def _origin(self, opens: float) -> str:
+        if self.exp.after is None:
+            return f"the window opened ({opens:.4f} s)"
+        return f"{self.exp.after!r}" + (f" + {self.exp.start:g} s" if self.exp.start else "")
 
     def finish(self, t_end: float, anchor: float | None) -> Verdict:
         if self.verdict is not None:
@@ -109,7 +110,7 @@ class Monitor:
             self._decide(False, t_end, None, f"the run ended ({t_end:.4f} s) before the window closed ({closes:.4f} s)")
         elif self.exp.kind == "eventually":
             t, values = self.became_true
-            self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin()}, and held")
+            self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin(opens)}, and held")
         else:
             _, t, values = self.closest
             end = min(closes, t_end)
