@@ -125,7 +125,7 @@ class ScenarioRun:
 
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``
-        fire at the next boundary."""
+        fire at the next ``step`` (the loop asks before the step of the same boundary)."""
         self.due.extend(e for e in self.pending if e.trigger == event and e not in self.due)
 
     def _fire(self, event: Event, t: float) -> None:
