@@ -35,17 +35,20 @@ N_VALVES = 4
 VALVE_STEP = 125e-6  # s, default; the valves' trapezoidal rule goes unstable near 250 us
 GAS_STEP = 500e-6  # s, default
 
-# Layout of the work vector the kernel takes besides x, u, d and p: one array, because each
-# array argument costs about 0.1 us in the call itself.
+# Layout of the work vector, the kernel's one array besides u and d: each array argument
+# costs about 0.1 us in the call itself, a twentieth of a quiet period's work.
 DT, N_GAS, N_HALF = 0, 1, 2  # period; gas substeps; valve substeps per half gas substep
-F = 3  # derivative buffer (N_STATES)
+XS = 3  # the state x (the stepper's x is a view of it)
+PS = XS + N_STATES  # the live parameters p (the stepper's p is a view of it)
+F = PS + P.N_P  # derivative buffer (N_STATES)
 TRIAL = F + N_STATES  # a state where a valve's rates are tried (Jacobian columns, far side)
 MID = TRIAL + N_STATES  # the valve strokes of the gas substep's middle, and the gas state
-JAC = MID + N_STATES  # the 3x3 iteration matrix I - (h/2) J of one valve, row-major
-RATE = JAC + 9  # a valve's rates at the step's start
-BASE = RATE + 3  # its rates where the Jacobian is taken
-INCR = BASE + 3  # its increment over the step
-LOAD = INCR + 3  # the load curve: load_x, then load_F
+LIN = MID + N_STATES  # the valves' linear algebra, laid out as below
+LOAD = LIN + 18 + 9 * N_VALVES  # the load curve: load_x, then load_F
+# Within LIN: an iteration matrix I - (h/2) J (row-major), the rates at the step's start,
+# the rates where J is taken, the increment, then each valve's J (row-major), kept over
+# the period: the Jacobian changes slowly but at the stop edges, where it is taken anew.
+W, RATE, BASE, INCR, JAC = 0, 9, 12, 15, 18
 
 EDGE_SPLIT = 8  # parts of a valve substep that reaches or leaves a stop
 # Forward-difference perturbation of each valve state (A, m/s, m).
@@ -59,15 +62,15 @@ TINY = np.finfo(np.float64).tiny  # below it, subnormal
 
 
 @jit
-def _solve3(A, b, out):
-    """out = A^-1 b for the row-major 3x3 A (Cramer's rule: cheaper than LU at this size)."""
-    a11, a12, a13, a21, a22, a23, a31, a32, a33 = A[0], A[1], A[2], A[3], A[4], A[5], A[6], A[7], A[8]
-    b1, b2, b3 = b[0], b[1], b[2]
+def _solve3(lin):
+    """lin[INCR] = lin[W]^-1 lin[RATE] (Cramer's rule: cheaper than LU at this size)."""
+    a11, a12, a13, a21, a22, a23, a31, a32, a33 = lin[0], lin[1], lin[2], lin[3], lin[4], lin[5], lin[6], lin[7], lin[8]
+    b1, b2, b3 = lin[RATE], lin[RATE + 1], lin[RATE + 2]
     c1, c2, c3 = a22 * a33 - a23 * a32, a23 * a31 - a21 * a33, a21 * a32 - a22 * a31
     det = a11 * c1 + a12 * c2 + a13 * c3
-    out[0] = (b1 * c1 + a12 * (b3 * a23 - b2 * a33) + a13 * (b2 * a32 - b3 * a22)) / det
-    out[1] = (a11 * (b2 * a33 - b3 * a23) + b1 * c2 + a13 * (b3 * a21 - b2 * a31)) / det
-    out[2] = (a11 * (b3 * a22 - b2 * a32) + a12 * (b2 * a31 - b3 * a21) + b1 * c3) / det
+    lin[INCR] = (b1 * c1 + a12 * (b3 * a23 - b2 * a33) + a13 * (b2 * a32 - b3 * a22)) / det
+    lin[INCR + 1] = (a11 * (b2 * a33 - b3 * a23) + b1 * c2 + a13 * (b3 * a21 - b2 * a31)) / det
+    lin[INCR + 2] = (a11 * (b3 * a22 - b2 * a32) + a12 * (b2 * a31 - b3 * a21) + b1 * c3) / det
 
 
 @jit
@@ -81,43 +84,55 @@ def _stop_side(x, x_lim1, x_lim2):
 
 
 @jit
-def _valve_at_rest(k, x, md, U_sup, p, dt, w):
+def _valve_at_rest(k, x, md, U_sup, p, dt, f):
     o = 3 * k
-    model.valve_rhs(k, x, md, U_sup, p, w[F:TRIAL])
+    model.valve_rhs(k, x, md, U_sup, p, f)
     for j in range(3):
-        if abs(w[F + o + j]) * dt > REST[j]:
+        if abs(f[o + j]) * dt > REST[j]:
             return False
     return True
 
 
 @jit
-def _iteration_matrix(k, y, md, U_sup, p, h, w):
-    """w[JAC] = I - (h/2) J of valve k at state y, whose rates are in w[BASE]."""
-    o = 3 * k
-    f, trial = w[F:TRIAL], w[TRIAL:MID]  # y may be trial itself
+def _jacobian(k, y, md, U_sup, p, f, trial, lin):
+    """J of valve k at state y, whose rates are in lin[BASE], by forward differences."""
+    o, J = 3 * k, JAC + 9 * k
     for j in range(3):
-        trial[o + j] = y[o + j]
+        trial[o + j] = y[o + j]  # y may be trial itself
     for c in range(3):
         y_c = trial[o + c]
         trial[o + c] = y_c + FD_STEP[c]
         model.valve_rhs(k, trial, md, U_sup, p, f)
         for r in range(3):
-            w[JAC + 3 * r + c] = -0.5 * h * (f[o + r] - w[BASE + r]) / FD_STEP[c]
-        w[JAC + 4 * c] += 1.0
+            lin[J + 3 * r + c] = (f[o + r] - lin[BASE + r]) / FD_STEP[c]
         trial[o + c] = y_c
 
 
 @jit
-def _valve_rates(k, y, md, U_sup, p, w, at):
-    o = 3 * k
-    model.valve_rhs(k, y, md, U_sup, p, w[F:TRIAL])
+def _solve_trapezoid(k, h, lin):
+    """lin[INCR] = h (I - (h/2) J)^-1 lin[RATE] with valve k's J."""
+    J = JAC + 9 * k
+    for e in range(9):
+        lin[W + e] = -0.5 * h * lin[J + e]
+    for c in range(3):
+        lin[W + 4 * c] += 1.0
+    _solve3(lin)
     for j in range(3):
-        w[at + j] = w[F + o + j]
+        lin[INCR + j] *= h
 
 
 @jit
-def _trapezoid_increment(k, x, md, U_sup, p, h, w):
-    """w[INCR] = h (I - (h/2) J)^-1 f(x) for valve k; True if the step crosses a stop edge.
+def _valve_rates(k, y, md, U_sup, p, f, lin, at):
+    o = 3 * k
+    model.valve_rhs(k, y, md, U_sup, p, f)
+    for j in range(3):
+        lin[at + j] = f[o + j]
+
+
+@jit
+def _trapezoid_increment(k, x, md, U_sup, p, h, fresh, f, trial, lin):
+    """lin[INCR] = h (I - (h/2) J)^-1 f(x) for valve k, J taken at x if ``fresh``; True if
+    the step crosses a stop edge.
 
     A crossing step is linearised where it ends, or the stop's stiffness would enter
     explicitly and throw the armature back.
@@ -125,55 +140,55 @@ def _trapezoid_increment(k, x, md, U_sup, p, h, w):
     o = 3 * k
     b = P.VALVE_BASE + k * P.N_VALVE_P
     x_lim1, x_lim2 = p[b + P.X_LIM1], p[b + P.X_LIM2]
-    trial = w[TRIAL:MID]
-    rate, incr, jac = w[RATE:BASE], w[INCR:LOAD], w[JAC:RATE]
-    _valve_rates(k, x, md, U_sup, p, w, RATE)
-    w[BASE:INCR] = rate
-    _iteration_matrix(k, x, md, U_sup, p, h, w)
-    _solve3(jac, rate, incr)
+    _valve_rates(k, x, md, U_sup, p, f, lin, RATE)
+    if fresh:
+        for j in range(3):
+            lin[BASE + j] = lin[RATE + j]
+        _jacobian(k, x, md, U_sup, p, f, trial, lin)
+    _solve_trapezoid(k, h, lin)
     side = _stop_side(x[o + X], x_lim1, x_lim2)
-    crossed = _stop_side(x[o + X] + h * incr[X], x_lim1, x_lim2) != side
+    crossed = _stop_side(x[o + X] + lin[INCR + X], x_lim1, x_lim2) != side
     if crossed:
         for j in range(3):
-            trial[o + j] = x[o + j] + h * incr[j]
-        _valve_rates(k, trial, md, U_sup, p, w, BASE)
-        _iteration_matrix(k, trial, md, U_sup, p, h, w)
-        _solve3(jac, rate, incr)
-    for j in range(3):
-        incr[j] *= h
+            trial[o + j] = x[o + j] + lin[INCR + j]
+        _valve_rates(k, trial, md, U_sup, p, f, lin, BASE)
+        _jacobian(k, trial, md, U_sup, p, f, trial, lin)
+        _solve_trapezoid(k, h, lin)
     return crossed
 
 
 @jit
-def _valve_apply(k, x, w):
+def _valve_apply(k, x, lin):
     o = 3 * k
     for j in range(3):
-        x[o + j] += w[INCR + j]
+        x[o + j] += lin[INCR + j]
     if x[o + I] < 0.0:
         x[o + I] = 0.0  # the avalanche clamp stops at zero current (Table 2, released)
 
 
 @jit
-def _valve_substeps(k, x, md, U_sup, p, h, n, w):
+def _valve_substeps(k, x, md, U_sup, p, h, n, fresh, f, trial, lin):
     """n linearly implicit trapezoidal steps of valve k; one that reaches or leaves a stop is
     taken again in EDGE_SPLIT parts, so the impact is resolved rather than overshot."""
     for _ in range(n):
-        if _trapezoid_increment(k, x, md, U_sup, p, h, w):
+        if _trapezoid_increment(k, x, md, U_sup, p, h, fresh, f, trial, lin):
             for _ in range(EDGE_SPLIT):
-                _trapezoid_increment(k, x, md, U_sup, p, h / EDGE_SPLIT, w)
-                _valve_apply(k, x, w)
+                _trapezoid_increment(k, x, md, U_sup, p, h / EDGE_SPLIT, False, f, trial, lin)
+                _valve_apply(k, x, lin)
         else:
-            _valve_apply(k, x, w)
+            _valve_apply(k, x, lin)
+        fresh = False
 
 
 @jit
-def _valve_pinned_step(k, x, md, U_sup, p, dt, w):
+def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial):
     """Advance valve k over the whole period if its armature is held on a stop.
 
     The current then follows the solenoid's RL circuit with the inductance of that stroke:
     exponential Euler, exact for it. The armature takes backward Euler with the force of
     the new current, which leaves it where the stiff stop balances that force. Returns
     False, with x untouched, if the armature is not held on a stop for the whole period.
+    ``f`` holds the valve's rates at x on entry (``_valve_at_rest`` left them there).
     """
     o = 3 * k
     b = P.VALVE_BASE + k * P.N_VALVE_P
@@ -181,11 +196,9 @@ def _valve_pinned_step(k, x, md, U_sup, p, dt, w):
     side = _stop_side(x[o + X], x_lim1, x_lim2)
     if side == 0 or abs(x[o + V]) > V_PINNED:
         return False
-    f, trial = w[F:TRIAL], w[TRIAL:MID]
+    di_dt = f[o + I]
     for j in range(3):
         trial[o + j] = x[o + j]
-    model.valve_rhs(k, trial, md, U_sup, p, f)
-    di_dt = f[o + I]
     trial[o + I] += FD_STEP[I]
     model.valve_rhs(k, trial, md, U_sup, p, f)
     rate = (f[o + I] - di_dt) / FD_STEP[I]  # -(R + r_DS) / L, or 0 once released
@@ -216,11 +229,10 @@ def _valve_pinned_step(k, x, md, U_sup, p, dt, w):
 
 
 @jit
-def _gas_substep(x, mid, d, p, H, w):
+def _gas_substep(x, mid, d, p, H, f):
     """Explicit Euler of m_ch and p_ch; ``mid`` holds the valve strokes of the substep's middle."""
     for j in range(M_CH, N_STATES):
         mid[j] = x[j]
-    f = w[F:TRIAL]
     model.chamber_rhs(mid, d, p, f)
     x[M_CH] += H * f[M_CH]
     x[P_CH] += H * f[P_CH]
@@ -251,29 +263,31 @@ def _piston_substep(x, d, p, load_x, load_F, H):
 
 
 @jit
-def _advance(x, u, d, p, w):
-    """Advance x by the period w[DT]; returns ``model.domain_violation`` of the new state."""
+def _advance(w, u, d):
+    """Advance the state in w by the period w[DT]; returns ``model.domain_violation`` of it."""
+    x, p = w[XS:PS], w[PS:F]
     dt, n_gas, n_half = w[DT], int(w[N_GAS]), int(w[N_HALF])
     H = dt / n_gas
     h = H / (2 * n_half)
     n_load = (w.size - LOAD) // 2
     load_x, load_F = w[LOAD:LOAD + n_load], w[LOAD + n_load:]
-    mid = w[MID:JAC]
+    f, trial, mid, lin = w[F:TRIAL], w[TRIAL:MID], w[MID:LIN], w[LIN:LOAD]
+    U_sup = d[U_SUP]
     moving = 0
     for k in range(N_VALVES):
-        if not (_valve_at_rest(k, x, u[k], d[U_SUP], p, dt, w)
-                or _valve_pinned_step(k, x, u[k], d[U_SUP], p, dt, w)):
+        if not (_valve_at_rest(k, x, u[k], U_sup, p, dt, f)
+                or _valve_pinned_step(k, x, u[k], U_sup, p, dt, f, trial)):
             moving |= 1 << k
-    for _ in range(n_gas):
+    for g in range(n_gas):
         for k in range(N_VALVES):
             if moving & (1 << k):
-                _valve_substeps(k, x, u[k], d[U_SUP], p, h, n_half, w)
+                _valve_substeps(k, x, u[k], U_sup, p, h, n_half, g == 0, f, trial, lin)
         for j in range(M_CH):
             mid[j] = x[j]
         for k in range(N_VALVES):
             if moving & (1 << k):
-                _valve_substeps(k, x, u[k], d[U_SUP], p, h, n_half, w)
-        _gas_substep(x, mid, d, p, H, w)
+                _valve_substeps(k, x, u[k], U_sup, p, h, n_half, False, f, trial, lin)
+        _gas_substep(x, mid, d, p, H, f)
         _piston_substep(x, d, p, load_x, load_F, H)
     for j in range(N_STATES):
         if abs(x[j]) < TINY:
@@ -282,10 +296,12 @@ def _advance(x, u, d, p, w):
 
 
 class RealTimeStepper(Stepper):
-    """Fixed-step compiled solver: each ``advance`` is one call of a fixed, bounded amount of work.
+    """Fixed-step compiled solver: each ``advance`` is one call of a bounded amount of work.
 
     ``valve_step`` and ``gas_step`` bound the valve and chamber substeps; a period is cut
     into equal substeps no longer than these. Pass ``u`` and ``d`` as float64 arrays.
+    ``x`` and ``p`` are live views of the kernel's work vector: copy ``x`` to keep it;
+    assigning either copies the values in.
     """
 
     def __init__(self, params: Params, x0: np.ndarray, t0: float = 0.0,
@@ -293,39 +309,56 @@ class RealTimeStepper(Stepper):
         if not (valve_step > 0.0 and gas_step > 0.0):
             raise ValueError(f"valve_step and gas_step must be positive, got {valve_step}, {gas_step}")
         self.params = params
-        self.p = params.p.copy()
         self.valve_step, self.gas_step = float(valve_step), float(gas_step)
         n_load = len(params.load_x)
         self._work = np.zeros(LOAD + 2 * n_load)
+        self._x, self._p = self._work[XS:PS], self._work[PS:F]
+        self._p[:] = params.p
         self._work[LOAD:LOAD + n_load] = params.load_x
         self._work[LOAD + n_load:] = params.load_F
         self._dt = 0.0
         self.reset(x0, t0)
 
+    @property
+    def x(self) -> np.ndarray:
+        return self._x
+
+    @x.setter
+    def x(self, value) -> None:
+        self._x[:] = value
+
+    @property
+    def p(self) -> np.ndarray:
+        return self._p
+
+    @p.setter
+    def p(self, value) -> None:
+        self._p[:] = value
+
     def reset(self, x0: np.ndarray, t0: float = 0.0) -> None:
-        x = np.array(x0, dtype=float)
+        x = np.asarray(x0, dtype=float)
         if x.shape != (N_STATES,):
             raise ValueError(f"x0 must have {N_STATES} states, got shape {x.shape}")
-        self.x, self.t = x, float(t0)
-        model.check_domain(self.x, self.t, self.p)
+        self._x[:], self.t = x, float(t0)
+        model.check_domain(self._x, self.t, self._p)
 
     def substeps(self, dt: float) -> tuple[int, int]:
         """(gas substeps, valve substeps) of a period dt."""
-        n_gas = math.ceil(dt / self.gas_step - 1e-9)
-        n_half = math.ceil(dt / n_gas / (2.0 * self.valve_step) - 1e-9)
+        n_gas = max(1, math.ceil(dt / self.gas_step - 1e-9))
+        n_half = max(1, math.ceil(dt / n_gas / (2.0 * self.valve_step) - 1e-9))
         return n_gas, 2 * n_half * n_gas
 
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         if dt != self._dt:
             self._set_period(dt)
-        code = _advance(self.x, u, d, self.p, self._work)
+        code = _advance(self._work, u, d)
         self.t += dt
         if code != model.DOMAIN_OK:
-            model.check_domain(self.x, self.t, self.p)
+            model.check_domain(self._x, self.t, self._p)
 
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         out = np.empty(N_SIGNALS)
-        model.signals(self.x, np.asarray(u, float), np.asarray(d, float), self.p,
+        model.signals(self._x, np.asarray(u, float), np.asarray(d, float), self._p,
                       self.params.load_x, self.params.load_F, out)
         return out
 
