@@ -73,7 +73,9 @@ def _check(args) -> int:
     p, messages = load_params(overrides=args.params).p, sent_messages(load(args.dbc, args.mapping))
     for path in args.paths:
         s = check(path, p, messages)
-        print(f"{path}: OK: {s.name}, {s.duration:g} s, {len(s.events)} events, {len(s.expectations)} expectations")
+        ecu = "against the reference ECU" if s.ecu else f"{len(s.commands)} scripted command steps"
+        print(f"{path}: OK: {s.name}, {s.duration:g} s, {ecu}, {len(s.events)} events, "
+              f"{len(s.expectations)} expectations")
         print("\n".join(timeline(s)))
     return 0
 
