@@ -7,7 +7,7 @@ import pytest
 from epc_hil.codec import EcuCodec, PlantCodec, load
 from epc_hil.codec.frames import CRC_ERROR
 from epc_hil.plant.params import load_params
-from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, P_CH, SIGNAL_NAMES, U_SUP
+from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, M_CH, P_CH, SIGNAL_NAMES, U_SUP
 from epc_hil.runtime.build import initial_state, make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
@@ -159,7 +159,9 @@ def test_reset_puts_the_plant_back_to_its_start(bench):
     bench.run(0.1, duties(md_sl=1.0, md_bl=1.0))
     assert bench.emulator.stepper.x[P_CH] > x0[P_CH] + 1e5
     bench.step(send=[bench.ecu.control_frame("Reset", t=bench.t)])
-    assert bench.emulator.stepper.x[P_CH] == pytest.approx(x0[P_CH], rel=1e-3)
+    # One period after the reset, with every valve closed: the start's gas, nearly its pressure.
+    assert bench.emulator.stepper.x[M_CH] == pytest.approx(x0[M_CH], rel=1e-9)
+    assert bench.emulator.stepper.x[P_CH] == pytest.approx(x0[P_CH], abs=1e3)
     assert bench.emulator.timed_out  # a power cycle: the command is forgotten too
 
 

@@ -103,11 +103,13 @@ def _scenario(path):
 def describe(emulator, args) -> str:
     """What the emulator listens for and sends, on which bus, at which period and clock."""
     codec, bus = emulator.codec, emulator.link.bus
-    def line(message, direction):
+    def line(direction, message, frame_id, note=""):
         cycle = f"every {message.cycle_time * 1e3:g} ms" if message.cycle_time else "on event"
-        return f"  {direction} {message.name:<14} 0x{message.frame_id:08X} {cycle}"
-    rx = [line(box.message, "<-") for box in codec.receiver.inboxes.values()]
-    tx = [line(box.message, "->") for box in codec.transmitter.outboxes.values()]
+        return f"  {direction} {message.name:<14} 0x{frame_id:08X} {cycle}{note}"
+    any_source = " (any source address)" if codec.matrix.match_pgn else ""
+    rx = [line("<-", box.message, box.message.frame_id, any_source if box.message.is_extended else "")
+          for box in codec.receiver.inboxes.values()]
+    tx = [line("->", box.message, box.arbitration_id) for box in codec.transmitter.outboxes.values()]
     return "\n".join([
         f"epc-hil run on {bus.channel_info}: period {args.period * 1e3:g} ms, {args.clock} clock, "
         f"{args.solver} solver, command timeout {codec.command_timeout * 1e3:g} ms",

@@ -78,6 +78,7 @@ class Emulator:
         if self.scenario is not None:
             signals = self.scenario.sense(t, signals)
         self.signals = signals
+        self._measure_rtf()
         frames = self.codec.frames_due(t_bus, signals, self.status())
         if self.scenario is not None:
             frames = self.scenario.transmit(t, frames)
@@ -151,15 +152,14 @@ class Emulator:
 
     # -- what it reports ----------------------------------------------------------------------
 
-    def real_time_factor(self) -> float:
+    def _measure_rtf(self) -> None:
         """Simulated seconds per second of the loop's clock over the last ``RTF_WINDOW``
-        (1 on the virtual clock, below 1 when overruns dropped periods)."""
+        (1 on the virtual clock, below 1 when overruns dropped periods or while paused)."""
         now = self.clock.now()
         mark_clock, mark_t = self._rtf_mark
         if now - mark_clock >= RTF_WINDOW:
             self._rtf = (self.stepper.t - mark_t) / (now - mark_clock)
             self._rtf_mark = (now, self.stepper.t)
-        return self._rtf
 
     def status(self) -> dict:
         """The status frame's fields that the loop knows (names of the mapping's [status]
@@ -167,7 +167,7 @@ class Emulator:
         return {
             "sim_time": self.stepper.t - self._t_reset,
             "run_state": PAUSED if self.paused else RUNNING,
-            "rt_factor": self.real_time_factor(),
+            "rt_factor": self._rtf,
             "overruns": self.clock.overruns,
             "active_faults": 0 if self.scenario is None else self.scenario.fault_bits,
         }

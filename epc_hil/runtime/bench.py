@@ -1,0 +1,169 @@
+"""Timing of the period loop against the platform's floor, with an ECU peer on the bus.
+
+A shared virtual machine is late by itself: a bare sleep-and-spin loop here was late by p99
+~0.9 ms. So the bench runs that bare loop (the floor) and then the emulator, each for the
+same time, and judges the emulator by its ratios to the floor. The peer is a thread with its
+own bus handle that toggles the small load valve and times each change until the first
+terminal voltage frame that shows it (the command-to-sensor round trip); for that one
+measurement the voltage frame goes out every period instead of at its DBC cycle time.
+"""
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable
+
+import can
+import numpy as np
+
+from epc_hil.codec import EcuCodec, PlantCodec
+from epc_hil.codec.database import Matrix, load
+from epc_hil.plant.params import load_params
+from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
+from epc_hil.runtime.build import DEFAULT_INITIAL, initial_state, make_stepper, open_link
+from epc_hil.runtime.clock import RealTimeClock
+from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.summary import Histogram
+
+MD_ON = 0.6  # duty of the valve the peer switches; u_term_sl is then about 0.6 * U_sup
+U_SEEN = 5.0  # V of u_term_sl that tells on from off (off: 0 V, or negative while clamping)
+TOGGLE_EVERY = 0.020  # s between the peer's command changes
+SL, SE = INPUT_NAMES.index("md_sl"), INPUT_NAMES.index("md_se")
+U_TERM_SL = SIGNAL_NAMES.index("u_term_sl")
+
+
+def floor(duration: float, period: float) -> dict:
+    """The bare pacing loop: the same clock with no work in the period."""
+    clock, lateness = RealTimeClock(period), Histogram()
+    cycles = round(duration / period)
+    for _ in range(cycles):
+        lateness.add(clock.wait())
+        clock.done()
+    return {"cycles": cycles, "lateness": lateness.figures(),
+            "overruns_per_10k": 1e4 * clock.overruns / cycles}
+
+
+class EcuPeer(threading.Thread):
+    """Sends the valve command at its cycle time, alternating the small load and small exhaust
+    valve (never both, IC1), and times each change to the first voltage frame showing it."""
+
+    def __init__(self, open_bus: Callable[[], can.BusABC], matrix: Matrix):
+        super().__init__(name="ecu-peer", daemon=True)
+        self.bus, self.ecu = open_bus(), EcuCodec(matrix)
+        self.cycle = min(b.message.cycle_time for b in self.ecu.transmitter.outboxes.values())
+        self.round_trip = Histogram()
+        self.missed = 0  # changes the next change overtook before a frame showed them
+        self._halt = threading.Event()
+
+    def run(self) -> None:
+        t0 = time.perf_counter()
+        duties, loading, changed_at = np.zeros(4), False, None
+        next_send, next_toggle = t0, t0 + TOGGLE_EVERY
+        while not self._halt.is_set():
+            now = time.perf_counter()
+            if now >= next_toggle:  # late wake-ups shift the schedule rather than burst
+                loading, next_toggle = not loading, now + TOGGLE_EVERY
+                duties[:] = 0.0
+                duties[SL if loading else SE] = MD_ON
+                self.missed += changed_at is not None
+                changed_at, next_send = now, now
+            if now >= next_send:
+                for frame in self.ecu.command_frames(duties, now - t0):
+                    self.bus.send(frame)
+                next_send = max(next_send + self.cycle, now)
+            msg = self.bus.recv(timeout=max(0.0, min(next_send, next_toggle) - time.perf_counter()))
+            if msg is not None and changed_at is not None and self.ecu.receive(msg, time.perf_counter() - t0):
+                if (self.ecu.signals[U_TERM_SL] > U_SEEN) == loading:
+                    self.round_trip.add(time.perf_counter() - changed_at)
+                    changed_at = None
+
+    def halt(self) -> None:
+        self._halt.set()
+        self.join()
+        self.bus.shutdown()
+
+
+def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
+    """The matrix with the message carrying u_term_sl sent every ``period``."""
+    name = next(b.message for b in matrix.signals if b.name == "u_term_sl")
+    fast = dataclasses.replace(matrix.messages[name], cycle_time=period, phase=0.0)
+    return dataclasses.replace(matrix, messages={**matrix.messages, name: fast})
+
+
+def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str) -> dict:
+    """The emulator on the bus for ``duration`` s with the ECU peer commanding it."""
+    matrix = with_voltages_every(load(), period)
+    stepper = make_stepper(solver, load_params(), initial_state(DEFAULT_INITIAL))
+    emulator = Emulator(open_link(open_bus, lambda t, text: None), PlantCodec(matrix, seed=0),
+                        stepper, RealTimeClock(period))
+    peer = EcuPeer(open_bus, matrix)
+    peer.start()
+    try:
+        s = emulator.run(duration)
+    finally:
+        peer.halt()
+    return {
+        "cycles": s["cycles"], "lateness": s["lateness"], "execution": s["execution"],
+        "overruns_per_10k": 1e4 * s["overruns"] / s["cycles"], "rtf": s["rtf"],
+        "round_trip": {**peer.round_trip.figures(), "n": peer.round_trip.n, "missed": peer.missed},
+        "frames_in": s["frames_in"], "protection_errors": s["protection_errors"],
+    }
+
+
+def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: float = 1e-3,
+            solver: str = "realtime", targets: bool = True) -> dict:
+    """Floor and loop, their ratios, and (``targets``) each target marked met or missed."""
+    base = floor(duration, period)
+    run = loop(open_bus, duration, period, solver)
+    f_p99, l_p99 = base["lateness"]["p99"], run["lateness"]["p99"]
+    result = {
+        "period": period, "duration": duration, "solver": solver, "floor": base, "loop": run,
+        "ratios": {
+            "lateness_p99": l_p99 / f_p99 if f_p99 > 0 else float("inf"),
+            "overruns": (run["overruns_per_10k"] / base["overruns_per_10k"]
+                         if base["overruns_per_10k"] > 0 else None),
+            "execution_p99_of_period": run["execution"]["p99"] / period,
+        },
+    }
+    if targets:
+        result["targets"] = {
+            "lateness p99 <= 1.5 x floor p99 + 50 us": _judge(l_p99, 1.5 * f_p99 + 50e-6, "s"),
+            "overruns <= 1.5 x floor": _judge(run["overruns_per_10k"], 1.5 * base["overruns_per_10k"],
+                                              "per 10k"),
+            "execution p99 < 20 % of the period": _judge(run["execution"]["p99"], 0.2 * period, "s", True),
+            "round trip p99 < 2 periods + floor p99": _judge(run["round_trip"]["p99"], 2 * period + f_p99,
+                                                             "s", True),
+        }
+    return result
+
+
+def _judge(value: float, limit: float, unit: str, strict: bool = False) -> dict:
+    met = value < limit if strict else value <= limit
+    return {"value": value, "limit": limit, "unit": unit, "met": bool(met)}
+
+
+def _us(x: float) -> str:
+    return f"{x * 1e6:8.0f} us"
+
+
+def format_bench(r: dict) -> str:
+    f, lp = r["floor"], r["loop"]
+    rt = lp["round_trip"]
+    row = lambda name, h: f"{name:18}{_us(h['p50'])}{_us(h['p99'])}{_us(h['max'])}"
+    lines = [
+        f"loop bench: {r['duration']:g} s each at {r['period'] * 1e3:g} ms, {r['solver']} solver",
+        f"{'':18}{'p50':>11}{'p99':>11}{'max':>11}",
+        row("floor lateness", f["lateness"]),
+        row("loop lateness", lp["lateness"]),
+        row("loop execution", lp["execution"]),
+        row("round trip", rt) + f"   ({rt['n']} changes, {rt['missed']} missed)",
+        f"overruns per 10,000 cycles: floor {f['overruns_per_10k']:.1f}, loop {lp['overruns_per_10k']:.1f}; "
+        f"loop real-time factor {lp['rtf']:.4f}",
+        f"ratios: lateness p99 {r['ratios']['lateness_p99']:.2f} x floor, execution p99 "
+        f"{100 * r['ratios']['execution_p99_of_period']:.1f} % of the period",
+    ]
+    for name, t in r.get("targets", {}).items():
+        value, limit = (_us(t["value"]), _us(t["limit"])) if t["unit"] == "s" else (
+            f"{t['value']:.1f}", f"{t['limit']:.1f}")
+        lines.append(f"  {'met   ' if t['met'] else 'MISSED'} {name}: {value.strip()} (limit {limit.strip()})")
+    return "\n".join(lines)
