@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "epc.dbc"
 VALVE_CMD_ID = 0x0CFF1003  # priority 3, PGN 0xFF10, source address 0x03 (the TCU)
 VALVE_CMD_DATA_ID = 0xFF10
-CHAMBER_DATA_ID = 0xFF20  # EPC_Chamber, sent by the actuator as 0x0CFF208C
+CHAMBER_ID = 0x0CFF208C  # priority 3, PGN 0xFF20, source address 0x8C (the actuator)
+CHAMBER_DATA_ID = 0xFF20
 DUTY_PER_BIT = 0.025  # % per bit of MD_SL .. MD_BE
 
 
@@ -93,15 +94,20 @@ def _decoded(log: str) -> list[tuple[float, str, dict[str, float]]]:
 @pytest.mark.vcan
 @pytest.mark.slow
 def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_values(
-        vcan_channel, tools, slow_timeout_mapping):
-    dump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=subprocess.PIPE, text=True)
+        vcan_channel, tools, slow_timeout_mapping, tmp_path):
+    dump_file = tmp_path / "candump.log"
     emulator = subprocess.Popen(
         [sys.executable, "-m", "epc_hil", "run", "-i", "socketcan", "-c", vcan_channel, "--period",
          "4ms", "--mapping", str(slow_timeout_mapping), "--status-every", "10"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     marks = {}
     try:
-        time.sleep(1.0)
+        # Up once its first chamber frame is on the bus (starting Python is slow inside UML).
+        subprocess.run(["candump", "-n", "1", f"{vcan_channel},{CHAMBER_ID:08X}:1FFFFFFF"],
+                       stdout=subprocess.DEVNULL, check=True, timeout=120)
+        # Into a file, not a pipe nobody reads while the test drives (64 kB would block candump);
+        # it ends by itself 2 s after the emulator falls silent, so the file is complete.
+        dump = subprocess.Popen(["candump", "-L", "-T", "2000", vcan_channel], stdout=dump_file.open("w"))
         counter = _drive(vcan_channel, 2.0, 0)  # all closed: at rest, engaged
         marks["load"] = time.time()
         counter = _drive(vcan_channel, 2.0, counter, sl=100.0, bl=100.0)
@@ -111,8 +117,8 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
     finally:
         emulator.terminate()
         emulator.wait(timeout=30)
-        dump.terminate()
-        log, _ = dump.communicate(timeout=30)
+    dump.wait(timeout=60)
+    log = dump_file.read_text()
     frames = _decoded(log)
 
     def last(message, before):
@@ -120,7 +126,7 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
         assert values, f"no {message} frame decoded before the {before} mark"
         return values[-1]
 
-    chamber = re.findall(r"(?m)^\(\S+\) \S+ 0CFF208C#([0-9A-F]{16})$", log)
+    chamber = re.findall(rf"(?m)^\(\S+\) \S+ {CHAMBER_ID:08X}#([0-9A-F]{{16}})$", log)
     assert len(chamber) > 100
     for data in map(bytes.fromhex, chamber):  # the emulator's own protection, checked by ours
         assert data[0] == crc8_j1850(CHAMBER_DATA_ID.to_bytes(2, "little") + data[1:]), data.hex()
