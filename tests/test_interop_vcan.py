@@ -107,7 +107,8 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
                        stdout=subprocess.DEVNULL, check=True, timeout=120)
         # Into a file, not a pipe nobody reads while the test drives (64 kB would block candump);
         # it ends by itself 2 s after the emulator falls silent, so the file is complete.
-        dump = subprocess.Popen(["candump", "-L", "-T", "2000", vcan_channel], stdout=dump_file.open("w"))
+        with dump_file.open("w") as out:
+            dump = subprocess.Popen(["candump", "-L", "-T", "2000", vcan_channel], stdout=out)
         counter = _drive(vcan_channel, 2.0, 0)  # all closed: at rest, engaged
         marks["load"] = time.time()
         counter = _drive(vcan_channel, 2.0, counter, sl=100.0, bl=100.0)
@@ -142,5 +143,7 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
     assert currents["I_SL"] == pytest.approx(24 / (11.3 + 0.071), rel=0.02)  # U_sup / (R + r_DS)
     assert currents["I_BL"] == pytest.approx(24 / (9.1 + 0.071), rel=0.02)
     assert currents["I_SE"] == currents["I_BE"] == 0.0
+    diag = last("EPC_Diag", marks["end"])
+    assert diag["ProtectionErrors"] == 0 and diag["CmdTimeoutCount"] == 0  # our counter and CRC held
     supply = last("EPC_Supply", marks["end"])
     assert supply["U_SUP"] == pytest.approx(24.0, abs=0.01) and supply["P_SUP"] == pytest.approx(9.5, abs=0.01)
