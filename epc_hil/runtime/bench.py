@@ -12,6 +12,7 @@ import dataclasses
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import can
 import numpy as np
@@ -19,7 +20,8 @@ import numpy as np
 from epc_hil.codec import EcuCodec, PlantCodec
 from epc_hil.codec.database import Matrix, load
 from epc_hil.plant.params import load_params
-from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
+from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, SIGNAL_NAMES
+from epc_hil.runtime import build
 from epc_hil.runtime.build import DEFAULT_INITIAL, initial_state, make_stepper, open_link
 from epc_hil.runtime.clock import RealTimeClock
 from epc_hil.runtime.loop import Emulator
@@ -72,10 +74,12 @@ class EcuPeer(threading.Thread):
                     self.bus.send(frame)
                 next_send = max(next_send + self.cycle, now)
             msg = self.bus.recv(timeout=max(0.0, min(next_send, next_toggle) - time.perf_counter()))
-            if msg is not None and changed_at is not None and self.ecu.receive(msg, time.perf_counter() - t0):
-                if (self.ecu.signals[U_TERM_SL] > U_SEEN) == loading:
-                    self.round_trip.add(time.perf_counter() - changed_at)
-                    changed_at = None
+            # Every frame goes through the codec, so that its alive counters stay in step.
+            if msg is None or not self.ecu.receive(msg, time.perf_counter() - t0) or changed_at is None:
+                continue
+            if (self.ecu.signals[U_TERM_SL] > U_SEEN) == loading:
+                self.round_trip.add(time.perf_counter() - changed_at)
+                changed_at = None
 
     def halt(self) -> None:
         self._halt.set()
@@ -93,9 +97,13 @@ def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
 def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str) -> dict:
     """The emulator on the bus for ``duration`` s with the ECU peer commanding it."""
     matrix = with_voltages_every(load(), period)
-    stepper = make_stepper(solver, load_params(), initial_state(DEFAULT_INITIAL))
+    x0 = initial_state(DEFAULT_INITIAL)
+    stepper = make_stepper(solver, load_params(), x0)
+    stepper.advance(np.zeros(4), D_NOMINAL, period)  # the first call loads the compiled code
+    stepper.reset(x0)
     emulator = Emulator(open_link(open_bus, lambda t, text: None), PlantCodec(matrix, seed=0),
                         stepper, RealTimeClock(period))
+    bus = emulator.link.bus.channel_info
     peer = EcuPeer(open_bus, matrix)
     peer.start()
     try:
@@ -103,11 +111,25 @@ def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, sol
     finally:
         peer.halt()
     return {
-        "cycles": s["cycles"], "lateness": s["lateness"], "execution": s["execution"],
+        "bus": bus, "cycles": s["cycles"], "lateness": s["lateness"], "execution": s["execution"],
         "overruns_per_10k": 1e4 * s["overruns"] / s["cycles"], "rtf": s["rtf"],
         "round_trip": {**peer.round_trip.figures(), "n": peer.round_trip.n, "missed": peer.missed},
         "frames_in": s["frames_in"], "protection_errors": s["protection_errors"],
     }
+
+
+def in_user_mode_linux() -> bool:
+    """Inside the vcan layer's User-Mode Linux every system call is trapped: timing there is
+    the trap's, so figures are reported without targets."""
+    cpuinfo = Path("/proc/cpuinfo")
+    return cpuinfo.exists() and "User Mode Linux" in cpuinfo.read_text()
+
+
+def bus_opener(namespace) -> Callable[[], can.BusABC]:
+    """The bus of the python-can options given, python-can's ``virtual`` bus if none."""
+    if "interface" not in namespace and "channel" not in namespace:
+        namespace.interface, namespace.channel = "virtual", "epc-hil-bench"
+    return build.bus_opener(namespace)
 
 
 def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: float = 1e-3,
@@ -151,7 +173,8 @@ def format_bench(r: dict) -> str:
     rt = lp["round_trip"]
     row = lambda name, h: f"{name:18}{_us(h['p50'])}{_us(h['p99'])}{_us(h['max'])}"
     lines = [
-        f"loop bench: {r['duration']:g} s each at {r['period'] * 1e3:g} ms, {r['solver']} solver",
+        f"loop bench on {lp['bus']}: {r['duration']:g} s each at {r['period'] * 1e3:g} ms, {r['solver']} solver"
+        + ("" if "targets" in r else " (User-Mode Linux: no targets)"),
         f"{'':18}{'p50':>11}{'p99':>11}{'max':>11}",
         row("floor lateness", f["lateness"]),
         row("loop lateness", lp["lateness"]),
