@@ -38,9 +38,10 @@ class Run:
         return (self.t >= a) & (self.t < b)
 
 
-def closed_loop(duration: float, ecu: dict, **more) -> Run:
-    return Run(parse_scenario({"name": "closed loop", "description": "the reference ECU alone", "duration": duration,
-                               "ecu": ecu, **more}, Path("closed-loop test")))
+def closed_loop(duration: float, ecu: dict) -> Run:
+    scenario = {"name": "closed loop", "description": "the reference ECU alone", "duration": duration,
+                "ecu": ecu}
+    return Run(parse_scenario(scenario, Path("closed-loop test")))
 
 
 @pytest.fixture(scope="module")

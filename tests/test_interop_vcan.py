@@ -146,4 +146,5 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
     diag = last("EPC_Diag", marks["end"])
     assert diag["ProtectionErrors"] == 0 and diag["CmdTimeoutCount"] == 0  # our counter and CRC held
     supply = last("EPC_Supply", marks["end"])
-    assert supply["U_SUP"] == pytest.approx(24.0, abs=0.01) and supply["P_SUP"] == pytest.approx(9.5, abs=0.01)
+    assert supply["U_SUP"] == pytest.approx(24.0, abs=0.01)
+    assert supply["P_SUP"] == pytest.approx(9.5, abs=0.01)

@@ -22,6 +22,7 @@ from epc_hil.ecu.controller import ClutchEcu, EcuParams
 from epc_hil.ecu.node import EcuNode
 from epc_hil.ecu.program import shifts
 from epc_hil.ecu.record import Record
+from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.params import load_params
 from epc_hil.plant.state import D_NOMINAL
@@ -136,8 +137,7 @@ def _demo(args) -> int:
     matrix = load()
     scenario = load_scenario(args.scenario)
     if scenario.ecu is None:
-        print(f"epc-hil demo: {args.scenario} has no [ecu] program to run", file=sys.stderr)
-        return 2
+        raise ConfigError(f"{args.scenario}: no [ecu] table: the demo needs a closed-loop scenario")
     record = Record()
     print(f"== {args.shifts} gear shifts: emulator ({args.period * 1e3:g} ms period, real-time clock) "
           "and reference ECU on an in-process virtual bus", flush=True)

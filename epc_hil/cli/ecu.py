@@ -1,6 +1,5 @@
 """``epc-hil ecu``: the reference clutch controller as a node of its own on a CAN bus."""
 
-import argparse
 import signal
 import sys
 

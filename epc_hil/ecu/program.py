@@ -34,10 +34,9 @@ class Step:
         return self.x_set is None
 
 
-def shifts(n: int, first: float = 0.2, every: float = 0.0) -> list[Step]:
-    """``n`` gear shifts, the first at ``first`` s, each next one ``every`` s after the last began
-    (or right after it finished, with 0)."""
-    return [Step(first + k * every) for k in range(n)]
+def shifts(n: int, first: float = 0.2) -> list[Step]:
+    """``n`` gear shifts, the first at ``first`` s, each next one as soon as the last has finished."""
+    return [Step(first) for _ in range(n)]
 
 
 _SHIFT_KEYS = {  # profile key -> (ShiftParams field, factor to SI)

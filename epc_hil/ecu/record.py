@@ -33,9 +33,6 @@ class Record:
         self.t_offset = t_offset
         self.phases.append((t_offset, label))
 
-    def __len__(self):
-        return len(self._rows)
-
     def column(self, name: str) -> np.ndarray:
         return np.array([row[COLUMNS.index(name)] for row in self._rows])
 

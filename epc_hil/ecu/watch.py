@@ -30,7 +30,8 @@ class WatchParams:
 
 @dataclass(frozen=True)
 class Fault:
-    """Why the ECU stopped: ``kind`` is one of FAULT_KINDS."""
+    """Why the ECU stopped: ``kind`` is sensor-timeout, protection, implausible-pressure or
+    implausible-position."""
 
     kind: str
     t: float
@@ -40,7 +41,6 @@ class Fault:
         return f"{self.kind} at t = {self.t:.3f} s: {self.detail}"
 
 
-FAULT_KINDS = ("sensor-timeout", "protection", "implausible-pressure", "implausible-position")
 WATCHED = ("p_ch", "x_pst")  # the signals the controller cannot work without
 
 
@@ -90,7 +90,8 @@ class FaultWatch:
         p = self.params
         for name in WATCHED:
             if name in self._last:
-                if t - self._last[name] > p.t_timeout:
-                    self._latch("sensor-timeout", t, f"no valid {name} for {(t - self._last[name]) * 1e3:.0f} ms")
+                silent = t - self._last[name]
+                if silent > p.t_timeout:
+                    self._latch("sensor-timeout", t, f"no valid {name} for {silent * 1e3:.0f} ms")
             elif t - self._t0 > p.t_startup:
                 self._latch("sensor-timeout", t, f"no valid {name} within {p.t_startup:g} s of start-up")
