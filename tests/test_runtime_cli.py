@@ -71,7 +71,6 @@ def _stderr_lines(proc) -> queue.Queue:
     return lines
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".blf", ".asc"])
 def test_sigterm_closes_a_complete_readable_log_and_prints_the_summary(tmp_path, suffix):
     log = tmp_path / f"run{suffix}"

@@ -75,15 +75,18 @@ class Ecu:
 
 
 @pytest.fixture(scope="module")
-def emulator_and_ecu():
-    channel = "vcan0"
-    proc = start_emulator(channel)
+def emulator_and_ecu(tmp_path_factory):
+    """One emulator process for the module (two would answer on the same identifiers), logging
+    to a BLF that the last test reads after stopping it."""
+    channel, log = "vcan0", tmp_path_factory.mktemp("vcan") / "run.blf"
+    proc = start_emulator(channel, "--log", str(log))
     ecu = Ecu(channel)
     try:
         ecu.wait_for_status()
-        yield proc, ecu
+        yield proc, ecu, log
     finally:
-        proc.send_signal(signal.SIGTERM)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=30)
         finally:
@@ -92,7 +95,7 @@ def emulator_and_ecu():
 
 
 def test_open_load_valves_raise_the_pressure_frame_and_exhaust_valves_lower_it(emulator_and_ecu):
-    _, ecu = emulator_and_ecu
+    _, ecu, _ = emulator_and_ecu
     ecu.drive(0.1, duties())
     p_rest = ecu.codec.value("p_ch")
     assert p_rest == pytest.approx(1e5, rel=0.05)
@@ -105,7 +108,7 @@ def test_open_load_valves_raise_the_pressure_frame_and_exhaust_valves_lower_it(e
 
 
 def test_a_wrong_crc_over_vcan0_is_counted_in_the_diag_frame(emulator_and_ecu):
-    _, ecu = emulator_and_ecu
+    _, ecu, _ = emulator_and_ecu
     ecu.drive(0.2, duties())
     before = ecu.codec.status["protection_errors"]
     (bad,) = ecu.codec.command_frames(duties(md_sl=1.0), ecu.now())
@@ -115,7 +118,7 @@ def test_a_wrong_crc_over_vcan0_is_counted_in_the_diag_frame(emulator_and_ecu):
 
 
 def test_the_command_timeout_switches_the_valves_off_over_vcan0(emulator_and_ecu):
-    _, ecu = emulator_and_ecu
+    _, ecu, _ = emulator_and_ecu
     ecu.drive(0.3, duties(md_sl=0.6))
     assert ecu.codec.value("u_term_sl") > 10.0
     timeouts = ecu.codec.status["cmd_timeouts"]
@@ -125,23 +128,17 @@ def test_the_command_timeout_switches_the_valves_off_over_vcan0(emulator_and_ecu
     assert ecu.codec.value("u_term_sl") < 1.0 and ecu.codec.value("i_sl") < 0.05
 
 
-def test_sigterm_leaves_a_complete_blf_of_both_directions(tmp_path):
-    log = tmp_path / "vcan.blf"
-    proc = start_emulator("vcan0", "--log", str(log))
-    ecu = Ecu("vcan0")
-    try:
-        ecu.wait_for_status()
-        ecu.drive(0.5, duties(md_sl=0.5))
-        proc.send_signal(signal.SIGTERM)
-        proc.wait(timeout=30)
-        summary = proc.stdout.read()
-    finally:
-        proc.kill()
-        ecu.close()
+def test_sigterm_leaves_a_complete_blf_of_both_directions(emulator_and_ecu):
+    proc, ecu, log = emulator_and_ecu
+    ecu.drive(0.3, duties(md_sl=0.5))
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=30)
+    summary = proc.stdout.read()
     assert proc.returncode == 0 and "stopped: SIGTERM" in summary
     frames = list(can.LogReader(log))
     sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", next(
         line for line in summary.splitlines() if line.startswith("frames out"))))
-    received = int(re.search(r"frames in .*?ok (\d+)", summary).group(1))
-    assert sum(not m.is_rx for m in frames) == sent > 10
-    assert sum(m.is_rx for m in frames) >= received > 10
+    received = sum(int(n) for n in re.findall(r"(\d+)", next(
+        line for line in summary.splitlines() if line.startswith("frames in"))))
+    assert sum(not m.is_rx for m in frames) == sent > 100
+    assert sum(m.is_rx for m in frames) == received > 100
