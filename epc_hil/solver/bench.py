@@ -32,9 +32,9 @@ DIST_HOLD_MEAN = 0.5  # s, mean time the disturbances hold in the soak
 # Beyond IC2 for the soak: low supply, a weak compressor, extreme temperatures.
 D_BEYOND_LO = np.array([8.0, 3.0e5, 200.0, 0.80e5, 200.0])
 D_BEYOND_HI = np.array([40.0, 14.0e5, 400.0, 1.10e5, 420.0])
-# The soak's bounds beyond the stops: the stops are springs, so they yield a little.
-STROKE_MARGIN = 20e-6  # m, valves
-TRAVEL_MARGIN = 1e-3  # m, piston
+# The piston's stops are springs that yield a little: 1 mm would take 100 kN, three times
+# what 14 bar can push. An armature's limit is its pole face (zero air gap).
+TRAVEL_MARGIN = 1e-3  # m
 
 
 def random_duties(rng: np.random.Generator, n: int, dt: float) -> np.ndarray:
@@ -100,7 +100,7 @@ t0 = time.perf_counter()
 import numpy as np
 from epc_hil.plant.params import load_params
 from epc_hil.solver.realtime import RealTimeStepper
-from epc_hil.solver.bench import disengaged_state
+from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL
 t1 = time.perf_counter()
 stepper = RealTimeStepper(load_params(), INITIAL_STATES["engaged"])
@@ -128,18 +128,19 @@ def startup() -> dict:
 
 def check_physical(xs: np.ndarray, p: np.ndarray, t: np.ndarray) -> None:
     """Raise PlantDomainError at the first row of ``xs`` (states at times ``t``) with a
-    negative current or a stroke far beyond its stops."""
+    negative current, an armature through its pole face or seat, or a piston far beyond its stops."""
     lo, hi = np.full(len(STATE_NAMES), -np.inf), np.full(len(STATE_NAMES), np.inf)
     for k in range(N_INPUTS):
+        g_res = p[P.valve_index(k, P.G0)] - p[P.valve_index(k, P.X_LIM2)]
         lo[3 * k] = 0.0
-        lo[3 * k + X] = p[P.valve_index(k, P.X_LIM1)] - STROKE_MARGIN
-        hi[3 * k + X] = p[P.valve_index(k, P.X_LIM2)] + STROKE_MARGIN
+        lo[3 * k + X] = p[P.valve_index(k, P.X_LIM1)] - g_res
+        hi[3 * k + X] = p[P.valve_index(k, P.G0)]
     lo[X_PST], hi[X_PST] = p[P.X_LIM1_PST] - TRAVEL_MARGIN, p[P.X_LIM2_PST] + TRAVEL_MARGIN
     bad = (xs < lo) | (xs > hi)
     if bad.any():
         row, j = np.argwhere(bad)[0]
         raise PlantDomainError(STATE_NAMES[j], float(xs[row, j]), float(t[row]),
-                               f"outside [{lo[j]:g}, {hi[j]:g}] (currents >= 0, strokes within their stops)")
+                               f"outside its physical range [{lo[j]:g}, {hi[j]:g}]")
 
 
 def soak(sim_seconds: float = 3600.0, dt: float = PERIOD, seed: int = 3, chunk: float = 60.0) -> dict:

@@ -26,6 +26,7 @@ import numpy as np
 from epc_hil.plant import model
 from epc_hil.plant import params as P
 from epc_hil.plant.params import Params
+from epc_hil.plant.profile import check_inputs
 from epc_hil.plant.state import I, M_CH, N_SIGNALS, N_STATES, P_AMB, P_CH, U_SUP, V, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
@@ -59,6 +60,7 @@ REST = (1e-10, 1e-10, 1e-13)
 # an impact is over within about 0.1 ms (critically damped), well inside one period.
 V_PINNED = 1e-2
 TINY = np.finfo(np.float64).tiny  # below it, subnormal
+BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes are >= -1)
 
 
 @jit
@@ -263,8 +265,26 @@ def _piston_substep(x, d, p, load_x, load_F, H):
 
 
 @jit
+def _inputs_valid(u, d):
+    """The rule of ``epc_hil.plant.profile.check_inputs``, compiled: duties in [0, 1],
+    U_sup >= 0, pressures and temperatures > 0, everything finite."""
+    for k in range(N_VALVES):
+        if not 0.0 <= u[k] <= 1.0:
+            return False
+    if not 0.0 <= d[U_SUP] < math.inf:
+        return False
+    for j in range(U_SUP + 1, d.size):
+        if not 0.0 < d[j] < math.inf:
+            return False
+    return True
+
+
+@jit
 def _advance(w, u, d):
-    """Advance the state in w by the period w[DT]; returns ``model.domain_violation`` of it."""
+    """Advance the state in w by the period w[DT]; returns ``model.domain_violation`` of it,
+    or BAD_INPUT, with the state untouched, if u or d make no physical sense."""
+    if not _inputs_valid(u, d):
+        return BAD_INPUT
     x, p = w[XS:PS], w[PS:F]
     dt, n_gas, n_half = w[DT], int(w[N_GAS]), int(w[N_HALF])
     H = dt / n_gas
@@ -316,7 +336,7 @@ class RealTimeStepper(Stepper):
         self._p[:] = params.p
         self._work[LOAD:LOAD + n_load] = params.load_x
         self._work[LOAD + n_load:] = params.load_F
-        self._dt = 0.0
+        self._dt = None
         self.reset(x0, t0)
 
     @property
@@ -352,6 +372,8 @@ class RealTimeStepper(Stepper):
         if dt != self._dt:
             self._set_period(dt)
         code = _advance(self._work, u, d)
+        if code == BAD_INPUT:
+            check_inputs(u, d, f"advance at t = {self.t:.6f} s")
         self.t += dt
         if code != model.DOMAIN_OK:
             model.check_domain(self._x, self.t, self._p)
