@@ -79,6 +79,18 @@ def _loop_text(r: dict) -> str:
     return format_bench(r)
 
 
+def _codec(args: argparse.Namespace) -> dict:
+    from epc_hil.codec import bench as codec_bench
+
+    return codec_bench.measure()
+
+
+def _codec_text(r: dict) -> str:
+    from epc_hil.codec.bench import report
+
+    return report(r)
+
+
 SECTIONS = {
     "plant": Section("--plant", "the real-time solver: real-time factor, cost of one advance, start-up",
                      _plant, _plant_text),
@@ -86,6 +98,8 @@ SECTIONS = {
                     _soak, _soak_text),
     "loop": Section("--loop", "the period loop with an ECU peer against the bare pacing loop (the floor): "
                     "lateness, execution time, overruns, round trip", _loop, _loop_text),
+    "codec": Section("--codec", "the CAN codec's work in one 1 ms period: a command in, the frames due out",
+                     _codec, _codec_text),
 }
 
 
@@ -113,6 +127,7 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--soak", type=float, nargs="?", const=3600.0, default=None, metavar="SECONDS",
                         help=SECTIONS["soak"].help)
     parser.add_argument("--loop", action="store_true", help=SECTIONS["loop"].help)
+    parser.add_argument("--codec", action="store_true", help=SECTIONS["codec"].help)
     parser.add_argument("--loop-seconds", type=float, default=30.0, metavar="S",
                         help="length of each of the two --loop runs (default 30)")
     parser.add_argument("--loop-period", type=float, default=1e-3, metavar="S",
