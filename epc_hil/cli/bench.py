@@ -27,20 +27,23 @@ def _plant(args: argparse.Namespace) -> dict:
     return {
         "realtime_factor": plant_bench.realtime_factor(args.seconds),
         "advance_1ms": plant_bench.step_cost(args.calls),
+        "advance_1ms_all_switching": plant_bench.step_cost(args.calls, worst=True),
         "startup": plant_bench.startup(),
     }
 
 
 def _plant_text(r: dict) -> str:
-    rtf, cost, start = r["realtime_factor"], r["advance_1ms"], r["startup"]
+    rtf, start = r["realtime_factor"], r["startup"]
     lines = [
         f"plant, real-time solver, {rtf['sim_seconds']:g} s of random valve commands at "
         f"{rtf['period'] * 1e3:g} ms:",
         f"  real-time factor    {rtf['rtf_cpu']:8.0f} x on its core ({rtf['rtf_wall']:.0f} x by the wall clock)",
-        f"  one advance         median {cost['median_us']:.2f} us, p99 {cost['p99_us']:.2f} us, "
-        f"max {cost['max_us']:.1f} us over {cost['calls']} calls "
-        f"({100 * cost['share_of_period_median']:.2f} % of the period)",
     ]
+    for key, what in (("advance_1ms", "random commands"), ("advance_1ms_all_switching", "all valves switching")):
+        cost = r[key]
+        lines.append(f"  one advance, {what:20s} median {cost['median_us']:.2f} us, p99 {cost['p99_us']:.2f} us, "
+                     f"max {cost['max_us']:.1f} us over {cost['calls']} calls "
+                     f"({100 * cost['share_of_period_median']:.2f} % of the period)")
     for name, s in start.items():
         lines.append(f"  start-up, {name:4s}     imports {s['imports_s']:.2f} s, stepper {s['construct_s']:.3f} s, "
                      f"first advance {s['first_advance_s']:.2f} s, next {1e6 * s['second_advance_s']:.0f} us")

@@ -76,10 +76,18 @@ def realtime_factor(sim_seconds: float = 600.0, dt: float = PERIOD, seed: int = 
     return {"sim_seconds": n * dt, "period": dt, "rtf_wall": n * dt / wall, "rtf_cpu": n * dt / cpu}
 
 
-def step_cost(calls: int = 20_000, dt: float = PERIOD, seed: int = 2) -> dict:
-    """Wall time of single advance() calls (the timer's own cost included), in microseconds."""
+def all_switching(n: int, dt: float, every: float = 0.015) -> np.ndarray:
+    """n periods of all four valves switched on and off together every ``every`` seconds:
+    they are nearly always moving, the solver's most expensive case."""
+    on = (np.arange(n) * dt // every) % 2 == 0
+    return np.repeat(on[:, None], N_INPUTS, axis=1).astype(float)
+
+
+def step_cost(calls: int = 20_000, dt: float = PERIOD, seed: int = 2, worst: bool = False) -> dict:
+    """Wall time of single advance() calls (the timer's own cost included), in microseconds,
+    under random commands or (``worst``) all valves switching together."""
     stepper = RealTimeStepper(load_params(), INITIAL_STATES[START])
-    u = random_duties(np.random.default_rng(seed), calls, dt)
+    u = all_switching(calls, dt) if worst else random_duties(np.random.default_rng(seed), calls, dt)
     d = D_NOMINAL.copy()
     stepper.advance(u[0], d, dt)
     cost = np.empty(calls)
@@ -89,7 +97,8 @@ def step_cost(calls: int = 20_000, dt: float = PERIOD, seed: int = 2) -> dict:
         advance(u[k], d, dt)
         cost[k] = clock() - t0
     cost *= 1e-3
-    return {"calls": calls, "period": dt, "median_us": float(np.median(cost)),
+    return {"calls": calls, "period": dt, "commands": "all switching" if worst else "random",
+            "median_us": float(np.median(cost)),
             "p99_us": float(np.percentile(cost, 99)), "max_us": float(cost.max()),
             "share_of_period_median": float(np.median(cost)) * 1e-6 / dt}
 
