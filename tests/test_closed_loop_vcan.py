@@ -1,8 +1,7 @@
 """The emulator and the reference ECU as two processes on a real SocketCAN vcan0: a gear shift.
 
 Inside User-Mode Linux every system call is slow, so the emulator runs at a 4 ms period, the
-ECU's sensor timeout is widened to 200 ms (and its start-up wait to 60 s: the emulator process
-starts alongside it) and the times asked are loose; on a host the same
+ECU's sensor timeout is widened to 200 ms and the times asked are loose; on a host the same
 shift takes about 2 s (see tests/test_ecu_closed_loop.py for the tight figures).
 """
 
@@ -14,6 +13,7 @@ import pytest
 
 pytestmark = [pytest.mark.vcan, pytest.mark.slow]
 
+CHAMBER_ID = 0x0CFF208C  # EPC_Chamber as the actuator sends it
 SHIFT_WITHIN = 4.0  # s, for the whole cycle: disengage, hold, engage, vent
 
 
@@ -26,8 +26,12 @@ def test_reference_ecu_completes_a_gear_shift_against_the_emulator_process(vcan_
     bus = ["-i", "socketcan", "-c", vcan_channel]
     emulator = _epc_hil("run", *bus, "--period", "4ms", "--status-every", "10")
     try:
+        # The ECU starts once the emulator runs steadily: its first period loads the compiled
+        # plant, a pause the ECU would rightly take for a dead sensor.
+        subprocess.run(["candump", "-n", "100", f"{vcan_channel},{CHAMBER_ID:08X}:1FFFFFFF"],
+                       stdout=subprocess.DEVNULL, check=True, timeout=120)
         ecu = _epc_hil("ecu", *bus, "--shifts", "1", "--until-done", "--duration", "60s",
-                       "--sensor-timeout", "200ms", "--startup-timeout", "60s")
+                       "--sensor-timeout", "200ms")
         out, _ = ecu.communicate(timeout=120)
     finally:
         emulator.terminate()
