@@ -1,8 +1,8 @@
 """``epc-hil bench``: speed figures of the emulator's parts, as text or one JSON object.
 
 Each section is one flag and one function returning a dict; ``--json`` prints them merged
-into one object keyed by section, so that a CI job can track every figure. With no section
-flag, the plant section runs.
+into one object keyed by section, so that a CI job can track every figure. The flags pick
+the sections; with none, the plant section runs (``--plant --soak`` for both).
 """
 
 import argparse
@@ -73,7 +73,7 @@ def _loop(args: argparse.Namespace) -> dict:
     from epc_hil.runtime import bench as loop_bench
 
     return loop_bench.measure(loop_bench.bus_opener(args), args.loop_seconds, args.loop_period,
-                              targets=not loop_bench.in_user_mode_linux())
+                              targets=not loop_bench.in_user_mode_linux(), rt_priority=args.rt_priority)
 
 
 def _loop_text(r: dict) -> str:
@@ -135,5 +135,7 @@ def add_subparser(subparsers) -> None:
                         help="length of each of the two --loop runs (default 30)")
     parser.add_argument("--loop-period", type=float, default=1e-3, metavar="S",
                         help="period of the --loop runs (default 0.001)")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="run --loop's two runs under SCHED_FIFO at priority N (root or CAP_SYS_NICE)")
     can.cli.add_bus_arguments(parser, group_title="bus of --loop (default: python-can's virtual bus)")
     parser.set_defaults(func=_run)
