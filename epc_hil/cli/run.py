@@ -8,6 +8,7 @@ from contextlib import contextmanager
 import can.cli
 
 from epc_hil.runtime.build import build_emulator, bus_opener
+from epc_hil.runtime.clock import use_fifo_scheduling
 from epc_hil.runtime.summary import format_summary
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import load_scenario
@@ -44,6 +45,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated time to run, e.g. 30s (default: until stopped)")
     parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                         help="pace on the wall clock, or run simulated time as fast as possible")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="run under SCHED_FIFO at priority N (1-99; root or CAP_SYS_NICE)")
     parser.add_argument("--log", metavar="FILE",
                         help="log every frame; the suffix picks the format (.blf, .asc, .log)")
     parser.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant")
@@ -73,6 +76,8 @@ def seconds(text: str) -> float:
 
 
 def _run(args) -> int:
+    if args.rt_priority is not None:
+        use_fifo_scheduling(args.rt_priority)
     scenario = _scenario(args.scenario)
     duration = args.duration
     if scenario is not None and duration == float("inf"):

@@ -20,10 +20,10 @@ import numpy as np
 from epc_hil.codec import EcuCodec, PlantCodec
 from epc_hil.codec.database import Matrix, load
 from epc_hil.plant.params import load_params
-from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, SIGNAL_NAMES
+from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
 from epc_hil.runtime import build
 from epc_hil.runtime.build import DEFAULT_INITIAL, initial_state, make_stepper, open_link
-from epc_hil.runtime.clock import RealTimeClock
+from epc_hil.runtime.clock import RealTimeClock, use_fifo_scheduling
 from epc_hil.runtime.loop import Emulator
 from epc_hil.runtime.summary import Histogram
 
@@ -52,6 +52,7 @@ class EcuPeer(threading.Thread):
     def __init__(self, open_bus: Callable[[], can.BusABC], matrix: Matrix):
         super().__init__(name="ecu-peer", daemon=True)
         self.bus, self.ecu = open_bus(), EcuCodec(matrix)
+        self._voltages_id = matrix.send_id(matrix.messages[_voltage_message(matrix)])
         self.cycle = min(b.message.cycle_time for b in self.ecu.transmitter.outboxes.values())
         self.round_trip = Histogram()
         self.missed = 0  # changes the next change overtook before a frame showed them
@@ -74,8 +75,11 @@ class EcuPeer(threading.Thread):
                     self.bus.send(frame)
                 next_send = max(next_send + self.cycle, now)
             msg = self.bus.recv(timeout=max(0.0, min(next_send, next_toggle) - time.perf_counter()))
-            # Every frame goes through the codec, so that its alive counters stay in step.
-            if msg is None or not self.ecu.receive(msg, time.perf_counter() - t0) or changed_at is None:
+            # Only the voltage frame concerns the peer; each of them goes through the codec, so
+            # that its alive counter stays in step.
+            if msg is None or msg.arbitration_id != self._voltages_id:
+                continue
+            if not self.ecu.receive(msg, time.perf_counter() - t0) or changed_at is None:
                 continue
             if (self.ecu.signals[U_TERM_SL] > U_SEEN) == loading:
                 self.round_trip.add(time.perf_counter() - changed_at)
@@ -87,9 +91,13 @@ class EcuPeer(threading.Thread):
         self.bus.shutdown()
 
 
+def _voltage_message(matrix: Matrix) -> str:
+    return next(b.message for b in matrix.signals if b.name == "u_term_sl")
+
+
 def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
     """The matrix with the message carrying u_term_sl sent every ``period``."""
-    name = next(b.message for b in matrix.signals if b.name == "u_term_sl")
+    name = _voltage_message(matrix)
     fast = dataclasses.replace(matrix.messages[name], cycle_time=period, phase=0.0)
     return dataclasses.replace(matrix, messages={**matrix.messages, name: fast})
 
@@ -97,10 +105,7 @@ def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
 def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str) -> dict:
     """The emulator on the bus for ``duration`` s with the ECU peer commanding it."""
     matrix = with_voltages_every(load(), period)
-    x0 = initial_state(DEFAULT_INITIAL)
-    stepper = make_stepper(solver, load_params(), x0)
-    stepper.advance(np.zeros(4), D_NOMINAL, period)  # the first call loads the compiled code
-    stepper.reset(x0)
+    stepper = make_stepper(solver, load_params(), initial_state(DEFAULT_INITIAL))
     emulator = Emulator(open_link(open_bus, lambda t, text: None), PlantCodec(matrix, seed=0),
                         stepper, RealTimeClock(period))
     bus = emulator.link.bus.channel_info
@@ -133,13 +138,18 @@ def bus_opener(namespace) -> Callable[[], can.BusABC]:
 
 
 def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: float = 1e-3,
-            solver: str = "realtime", targets: bool = True) -> dict:
-    """Floor and loop, their ratios, and (``targets``) each target marked met or missed."""
+            solver: str = "realtime", targets: bool = True, rt_priority: int | None = None) -> dict:
+    """Floor and loop, their ratios, and (``targets``) each target marked met or missed.
+    ``rt_priority`` puts both runs under SCHED_FIFO (``clock.use_fifo_scheduling``)."""
+    if rt_priority is not None:
+        use_fifo_scheduling(rt_priority)
     base = floor(duration, period)
     run = loop(open_bus, duration, period, solver)
     f_p99, l_p99 = base["lateness"]["p99"], run["lateness"]["p99"]
     result = {
-        "period": period, "duration": duration, "solver": solver, "floor": base, "loop": run,
+        "period": period, "duration": duration, "solver": solver,
+        "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority is not None else "SCHED_OTHER",
+        "floor": base, "loop": run,
         "ratios": {
             "lateness_p99": l_p99 / f_p99 if f_p99 > 0 else float("inf"),
             "overruns": (run["overruns_per_10k"] / base["overruns_per_10k"]
@@ -173,7 +183,8 @@ def format_bench(r: dict) -> str:
     rt = lp["round_trip"]
     row = lambda name, h: f"{name:18}{_us(h['p50'])}{_us(h['p99'])}{_us(h['max'])}"
     lines = [
-        f"loop bench on {lp['bus']}: {r['duration']:g} s each at {r['period'] * 1e3:g} ms, {r['solver']} solver"
+        f"loop bench on {lp['bus']}: {r['duration']:g} s each at {r['period'] * 1e3:g} ms, {r['solver']} solver, "
+        f"{r['scheduling']}"
         + ("" if "targets" in r else " (User-Mode Linux: no targets)"),
         f"{'':18}{'p50':>11}{'p99':>11}{'max':>11}",
         row("floor lateness", f["lateness"]),

@@ -4,9 +4,29 @@ Both hand out deadlines on a fixed grid of one period. ``RealTimeClock`` waits f
 the monotonic clock; ``VirtualClock`` jumps to them, so that a run depends on its inputs only.
 """
 
+import os
 import time
 
+from epc_hil.errors import ConfigError
+
 _perf = time.perf_counter
+
+
+def use_fifo_scheduling(priority: int) -> None:
+    """Run the calling thread (and the threads it starts later) under SCHED_FIFO at ``priority``.
+
+    On a loaded machine an ordinary process is preempted for whole scheduler slices, which the
+    loop sees as overruns; a real-time policy lets it preempt ordinary work instead. Its sleeps
+    still give the processor back every period, and the kernel's real-time throttling keeps a
+    runaway from locking the machine.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except AttributeError:
+        raise ConfigError("--rt-priority: this system has no SCHED_FIFO scheduling") from None
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--rt-priority {priority}: cannot switch to SCHED_FIFO: {exc} "
+                          "(needs root or CAP_SYS_NICE, and 1..99)") from None
 
 
 class RealTimeClock:

@@ -124,6 +124,7 @@ class Emulator:
         """Run ``duration`` s of simulated time or until ``stop``; close the logs; the summary."""
         end = self.stepper.t + duration - 0.5 * self.period
         next_status = status_every
+        self._warm_up()
         self.clock.start()
         self._wall0 = time.perf_counter()
         self._rtf_mark = (0.0, self.stepper.t)
@@ -139,6 +140,14 @@ class Emulator:
         finally:
             self.close()
         return self.summary()
+
+    def _warm_up(self) -> None:
+        """The first calls into compiled code load it, for milliseconds: make them before the
+        clock starts, so that they are not the first period's overrun."""
+        x, t = self.stepper.x.copy(), self.stepper.t
+        self.stepper.signals(self.u, self.d)
+        self.stepper.advance(self.u, self.d, self.period)
+        self.stepper.reset(x, t)
 
     def stop(self, reason: str) -> None:
         """End the run after the current period (safe to call from a signal handler)."""
