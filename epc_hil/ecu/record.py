@@ -7,6 +7,7 @@ import numpy as np
 from epc_hil.plant.state import INPUT_NAMES, VALVES
 
 CURRENTS = tuple(f"i_{v}" for v in VALVES)
+LABEL_GAP = 0.015  # of the time axis: closer phase changes share the first one's label
 COLUMNS = ("t", "x_set", "x_pst", "p_ch") + CURRENTS + INPUT_NAMES
 
 
@@ -60,11 +61,14 @@ class Record:
         axes[3].set_ylabel("current [A]")
         axes[3].legend(loc="upper right", ncol=4)
         axes[3].set_xlabel("time [s]")
+        labelled = -float("inf")
         for t_phase, phase in self.phases:
             for ax in axes:
                 ax.axvline(t_phase, color="red" if phase == "fault" else "0.8", lw=0.7)
-            axes[0].annotate(phase, (t_phase, 1.0), xycoords=("data", "axes fraction"),
-                             rotation=90, va="top", fontsize=7)
+            if t_phase - labelled >= LABEL_GAP * (t[-1] - t[0]) or phase == "fault":
+                axes[0].annotate(phase, (t_phase, 1.0), xycoords=("data", "axes fraction"),
+                                 rotation=90, va="top", fontsize=7)
+                labelled = t_phase
         for ax in axes:
             ax.grid(alpha=0.3)
         if title:
