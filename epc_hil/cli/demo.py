@@ -134,6 +134,8 @@ def _demo(args) -> int:
     # Two real-time loops share one interpreter: hand the GIL over well within a period, not
     # after Python's default 5 ms, or each loop would make the other late by that much.
     sys.setswitchinterval(GIL_SWITCH)
+    if args.shifts < 1:
+        raise ConfigError(f"--shifts must be at least 1, not {args.shifts}")
     matrix = load()
     scenario = load_scenario(args.scenario)
     if scenario.ecu is None:
