@@ -12,7 +12,6 @@ import threading
 from pathlib import Path
 
 import can
-import numpy as np
 
 from epc_hil.cli.run import seconds
 from epc_hil.codec.database import load
@@ -25,7 +24,6 @@ from epc_hil.ecu.record import Record
 from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.params import load_params
-from epc_hil.plant.state import D_NOMINAL
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.build import make_stepper
 from epc_hil.runtime.clock import RealTimeClock
@@ -86,10 +84,7 @@ class _Live:
 
 
 def _emulator(bus: can.BusABC, matrix, period: float, scenario=None) -> Emulator:
-    x0 = INITIAL_STATES["engaged"]
-    stepper = make_stepper("realtime", load_params(), x0)
-    stepper.advance(np.zeros(4), D_NOMINAL, period)  # compiles (or loads) the plant before the clock runs
-    stepper.reset(x0)
+    stepper = make_stepper("realtime", load_params(), INITIAL_STATES["engaged"])
     link = BusLink(lambda: bus, report=lambda t, text: print(f"bus  {t:.3f} s  {text}"))
     return Emulator(link, PlantCodec(matrix), stepper, RealTimeClock(period), scenario=scenario)
 
@@ -98,9 +93,9 @@ def _run_pair(emulator: Emulator, node: EcuNode, live: _Live, duration: float,
               until_finished: bool) -> float:
     """The emulator in a thread and the ECU here, until the ECU is done; the time run.
 
-    The ECU reads the emulator's simulated time: on a machine too loaded to keep real time, the
-    plant and the controller then slow down alike (the overruns say so) and a scenario's events
-    and the ECU's program stay in the order the file gives them."""
+    The ECU reads the emulator's simulated time: it waits while the emulator loads its compiled
+    plant, and on a machine too loaded to keep real time, plant and controller slow down alike
+    (the overruns say so) and a scenario's events and the ECU's program keep the file's order."""
     failure: list[BaseException] = []
 
     def plant():
