@@ -119,6 +119,7 @@ def test_gear_shift_opens_the_clutch_fully_without_overshoot_and_ends_closed_and
     ("chamber-frames-lost", "sensor-timeout"),
     ("chamber-crc-corrupt", "protection"),
     ("chamber-counter-frozen", "protection"),
+    ("position-sensor-drift", "implausible-position"),
     ("bus-disturbed-tolerated", None),
 ])
 def test_fault_scenario_passes_with_the_expected_ecu_verdict(name, fault):
@@ -129,9 +130,3 @@ def test_fault_scenario_passes_with_the_expected_ecu_verdict(name, fault):
     if fault is not None:
         after = run.t >= run.ecu.fault.t + 0.006  # the command frame after the fault arrived
         assert not run.u[after].any()
-
-
-def test_a_drifting_position_reading_is_caught_once_it_leaves_the_plausible_range():
-    run = Run(load_scenario(EXAMPLES / "position-sensor-drift.toml"))
-    assert run.ecu.fault.kind == "implausible-position" and "x_pst = 30." in run.ecu.fault.detail
-    assert not run.u[run.t >= run.ecu.fault.t + 0.006].any()
