@@ -112,3 +112,22 @@ def test_a_period_that_is_not_a_positive_time_is_refused(dt):
 def test_an_initial_state_of_the_wrong_size_is_refused():
     with pytest.raises(ValueError, match="16 states"):
         RealTimeStepper(PARAMS, np.zeros(15))
+
+
+def test_a_shorted_power_stage_drives_a_valve_that_was_resting_closed():
+    s = stepper()
+    run(s, OFF, 0.1)
+    s.p[P.valve_index(2, P.PWS_MODE)] = P.PWS_SHORTED
+    run(s, OFF, 0.2)
+    R = s.p[P.valve_index(2, P.R)] + s.p[P.R_DS]
+    assert s.x[6 + I] == pytest.approx(D_NOMINAL[U_SUP] / R, rel=1e-6)
+
+
+def test_assigning_the_state_sets_resting_valves_moving_again():
+    s = stepper()
+    run(s, OFF, 0.1)
+    x = s.x.copy()
+    x[2] = s.p[P.valve_index(0, P.X_LIM2)]  # the small load valve thrown open, unpowered
+    s.x = x
+    run(s, OFF, 0.1)
+    assert s.x[2] < 0.0  # its spring has put it back on the seat

@@ -45,11 +45,17 @@ F = PS + P.N_P  # derivative buffer (N_STATES)
 TRIAL = F + N_STATES  # a state where a valve's rates are tried (Jacobian columns, far side)
 MID = TRIAL + N_STATES  # the valve strokes of the gas substep's middle, and the gas state
 LIN = MID + N_STATES  # the valves' linear algebra, laid out as below
-LOAD = LIN + 18 + 9 * N_VALVES  # the load curve: load_x, then load_F
+SEEN = LIN + 18 + 9 * N_VALVES  # the period, U_sup, the duties and p of the last period
+MEMO = SEEN + 2 + N_VALVES + P.N_P  # what each valve's mode learnt, laid out as below
+LOAD = MEMO + 5 * N_VALVES  # the load curve: load_x, then load_F
 # Within LIN: an iteration matrix I - (h/2) J (row-major), the rates at the step's start,
 # the rates where J is taken, the increment, then each valve's J (row-major), kept over
 # the period: the Jacobian changes slowly but at the stop edges, where it is taken anew.
 W, RATE, BASE, INCR, JAC = 0, 9, 12, 15, 18
+# Within MEMO, per valve (5 entries each), valid while its duty, U_sup, p and the period
+# stay as they were: at rest (1) or not (0); the stop it is held on (0: none known); there
+# dI/di of the current, and da/dx, da/dv of the armature.
+RESTING, HELD_SIDE, HELD_RATE, HELD_DA_DX, HELD_DA_DV = range(5)
 
 EDGE_SPLIT = 8  # parts of a valve substep that reaches or leaves a stop
 # Forward-difference perturbation of each valve state (A, m/s, m).
@@ -183,39 +189,45 @@ def _valve_substeps(k, x, md, U_sup, p, h, n, fresh, f, trial, lin):
 
 
 @jit
-def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial):
+def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial, memo):
     """Advance valve k over the whole period if its armature is held on a stop.
 
     The current then follows the solenoid's RL circuit with the inductance of that stroke:
     exponential Euler, exact for it. The armature takes backward Euler with the force of
     the new current, which leaves it where the stiff stop balances that force. Returns
     False, with x untouched, if the armature is not held on a stop for the whole period.
-    ``f`` holds the valve's rates at x on entry (``_valve_at_rest`` left them there).
+    ``f`` holds the valve's rates at x on entry (``_valve_at_rest`` left them there). The
+    derivatives are taken once per hold and kept in ``memo`` while the inputs stay.
     """
-    o = 3 * k
+    o, m = 3 * k, 5 * k
     b = P.VALVE_BASE + k * P.N_VALVE_P
     x_lim1, x_lim2 = p[b + P.X_LIM1], p[b + P.X_LIM2]
     side = _stop_side(x[o + X], x_lim1, x_lim2)
     if side == 0 or abs(x[o + V]) > V_PINNED:
         return False
+    known = memo[m + HELD_SIDE] == side
     di_dt = f[o + I]
     for j in range(3):
         trial[o + j] = x[o + j]
-    trial[o + I] += FD_STEP[I]
-    model.valve_rhs(k, trial, md, U_sup, p, f)
-    rate = (f[o + I] - di_dt) / FD_STEP[I]  # -(R + r_DS) / L, or 0 once released
-    z = rate * dt
+    if not known:
+        trial[o + I] += FD_STEP[I]
+        model.valve_rhs(k, trial, md, U_sup, p, f)
+        memo[m + HELD_RATE] = (f[o + I] - di_dt) / FD_STEP[I]  # -(R + r_DS) / L, or 0 once released
+    z = memo[m + HELD_RATE] * dt
     i_new = x[o + I] + di_dt * dt * (math.expm1(z) / z if abs(z) > 1e-12 else 1.0)
     trial[o + I] = max(i_new, 0.0)
     model.valve_rhs(k, trial, md, U_sup, p, f)
     a, v = f[o + V], x[o + V]
-    trial[o + X] += FD_STEP[X]
-    model.valve_rhs(k, trial, md, U_sup, p, f)
-    da_dx = (f[o + V] - a) / FD_STEP[X]
-    trial[o + X] = x[o + X]
-    trial[o + V] += FD_STEP[V]
-    model.valve_rhs(k, trial, md, U_sup, p, f)
-    da_dv = (f[o + V] - a) / FD_STEP[V]
+    if not known:
+        trial[o + X] += FD_STEP[X]
+        model.valve_rhs(k, trial, md, U_sup, p, f)
+        memo[m + HELD_DA_DX] = (f[o + V] - a) / FD_STEP[X]
+        trial[o + X] = x[o + X]
+        trial[o + V] += FD_STEP[V]
+        model.valve_rhs(k, trial, md, U_sup, p, f)
+        memo[m + HELD_DA_DV] = (f[o + V] - a) / FD_STEP[V]
+        memo[m + HELD_SIDE] = side
+    da_dx, da_dv = memo[m + HELD_DA_DX], memo[m + HELD_DA_DV]
     v_new = v + dt * (a + dt * da_dx * v) / (1.0 - dt * da_dv - dt * dt * da_dx)
     x_new = x[o + X] + dt * v_new
     if _stop_side(x_new, x_lim1, x_lim2) != side:
@@ -228,6 +240,24 @@ def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial):
         return False
     x[o + I], x[o + V], x[o + X] = trial[o + I], v_new, x_new
     return True
+
+
+@jit
+def _forget_what_changed(u, d, p, dt, seen, memo):
+    """Clear the memo of every valve whose inputs changed since the last period."""
+    n_p = p.size
+    same = seen[0] == dt and seen[1] == d[U_SUP]
+    for j in range(n_p):
+        same = same and seen[2 + N_VALVES + j] == p[j]
+    if not same:
+        seen[0], seen[1] = dt, d[U_SUP]
+        for j in range(n_p):
+            seen[2 + N_VALVES + j] = p[j]
+    for k in range(N_VALVES):
+        if not same or seen[2 + k] != u[k]:
+            seen[2 + k] = u[k]
+            memo[5 * k + RESTING] = 0.0
+            memo[5 * k + HELD_SIDE] = 0.0
 
 
 @jit
@@ -250,6 +280,8 @@ def _piston_substep(x, d, p, load_x, load_F, H):
     """
     x_pst, v_pst, p_ch, p_amb = x[X_PST], x[V_PST], x[P_CH], d[P_AMB]
     F_other, F_max = model.piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F)
+    if v_pst == 0.0 and abs(F_other) <= F_max:
+        return  # stuck, and static friction still holds it: the test below without its cost
     dx, dv = 1e-9, 1e-6
     dF_dx = (model.piston_forces(x_pst + dx, v_pst, p_ch, p_amb, p, load_x, load_F)[0] - F_other) / dx
     dF_dv = (model.piston_forces(x_pst, v_pst + dv, p_ch, p_amb, p, load_x, load_F)[0] - F_other) / dv
@@ -291,12 +323,18 @@ def _advance(w, u, d):
     h = H / (2 * n_half)
     n_load = (w.size - LOAD) // 2
     load_x, load_F = w[LOAD:LOAD + n_load], w[LOAD + n_load:]
-    f, trial, mid, lin = w[F:TRIAL], w[TRIAL:MID], w[MID:LIN], w[LIN:LOAD]
+    f, trial, mid, lin = w[F:TRIAL], w[TRIAL:MID], w[MID:LIN], w[LIN:SEEN]
+    memo = w[MEMO:LOAD]
+    _forget_what_changed(u, d, p, dt, w[SEEN:MEMO], memo)
     U_sup = d[U_SUP]
     moving = 0
     for k in range(N_VALVES):
-        if not (_valve_at_rest(k, x, u[k], U_sup, p, dt, f)
-                or _valve_pinned_step(k, x, u[k], U_sup, p, dt, f, trial)):
+        if memo[5 * k + RESTING] != 0.0:
+            continue  # at rest, and nothing that could move it has changed
+        if _valve_at_rest(k, x, u[k], U_sup, p, dt, f):
+            memo[5 * k + RESTING] = 1.0
+        elif not _valve_pinned_step(k, x, u[k], U_sup, p, dt, f, trial, memo):
+            memo[5 * k + HELD_SIDE] = 0.0
             moving |= 1 << k
     for g in range(n_gas):
         for k in range(N_VALVES):
@@ -321,7 +359,8 @@ class RealTimeStepper(Stepper):
     ``valve_step`` and ``gas_step`` bound the valve and chamber substeps; a period is cut
     into equal substeps no longer than these. Pass ``u`` and ``d`` as float64 arrays.
     ``x`` and ``p`` are live views of the kernel's work vector: copy ``x`` to keep it;
-    assigning either copies the values in.
+    assigning either copies the values in. Write faults into ``p`` as they come; change the
+    state only by assigning ``x`` or by ``reset``.
     """
 
     def __init__(self, params: Params, x0: np.ndarray, t0: float = 0.0,
@@ -346,6 +385,7 @@ class RealTimeStepper(Stepper):
     @x.setter
     def x(self, value) -> None:
         self._x[:] = value
+        self._work[MEMO:LOAD] = 0.0  # what the valves' modes learnt was about the old state
 
     @property
     def p(self) -> np.ndarray:
@@ -359,7 +399,7 @@ class RealTimeStepper(Stepper):
         x = np.asarray(x0, dtype=float)
         if x.shape != (N_STATES,):
             raise ValueError(f"x0 must have {N_STATES} states, got shape {x.shape}")
-        self._x[:], self.t = x, float(t0)
+        self.x, self.t = x, float(t0)
         model.check_domain(self._x, self.t, self._p)
 
     def substeps(self, dt: float) -> tuple[int, int]:
