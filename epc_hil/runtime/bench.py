@@ -151,7 +151,7 @@ def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: 
         "scheduling": f"SCHED_FIFO {rt_priority}" if rt_priority is not None else "SCHED_OTHER",
         "floor": base, "loop": run,
         "ratios": {
-            "lateness_p99": l_p99 / f_p99 if f_p99 > 0 else float("inf"),
+            "lateness_p99": l_p99 / max(f_p99, Histogram.RESOLUTION),
             "overruns": (run["overruns_per_10k"] / base["overruns_per_10k"]
                          if base["overruns_per_10k"] > 0 else None),
             "execution_p99_of_period": run["execution"]["p99"] / period,
