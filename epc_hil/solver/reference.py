@@ -152,6 +152,7 @@ class ReferenceStepper(Stepper):
             return J
 
         self._solver = self._method(fun, t0, x0, np.inf, rtol=self.rtol, atol=self.atol, jac=jac)
+        self._t_started = t0
         event_values(x0, p, self._g)
         self._side = _sides(self._g)
         if crossed is not None:
@@ -176,12 +177,13 @@ class ReferenceStepper(Stepper):
             return
         sol = solver.dense_output()
         roots = {e: self._root(sol, e, solver.t_old, solver.t) for e in np.flatnonzero(crossed)}
-        # A root at the step's start is the point the integrator was started from: no jump ahead.
-        for e in [e for e, t_e in roots.items() if t_e - solver.t_old <= _T_SAME]:
-            self._side[e] = side[e]
-            del roots[e]
-        if not roots:
-            return
+        if solver.t_old == self._t_started:
+            # A root at the integrator's start is the crossing it was started at: no jump ahead.
+            for e in [e for e, t_e in roots.items() if t_e - solver.t_old <= _T_SAME]:
+                self._side[e] = side[e]
+                del roots[e]
+            if not roots:
+                return
         event, t_e = min(roots.items(), key=lambda item: item[1])
         if t_e >= t_target:
             self._start(t_target, sol(t_target), self._u, self._d)

@@ -1,0 +1,115 @@
+"""Simulation traces (time, states, signals; CSV with units) and the error measure of eqs. (83)-(86)."""
+
+import csv
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from epc_hil.errors import ConfigError
+from epc_hil.plant.state import (
+    N_SIGNALS, N_STATES, OUTPUT_NAMES, SIGNAL_NAMES, SIGNAL_UNITS, STATE_NAMES, STATE_UNITS,
+)
+
+# Signals that are not states go after the states in a CSV (the outputs are states already).
+_EXTRA = tuple(j for j, name in enumerate(SIGNAL_NAMES) if name not in STATE_NAMES)
+_FROM_STATE = tuple((j, STATE_NAMES.index(name)) for j, name in enumerate(SIGNAL_NAMES) if name in STATE_NAMES)
+HEADER = (("t [s]",) + tuple(f"{n} [{u}]" for n, u in zip(STATE_NAMES, STATE_UNITS))
+          + tuple(f"{SIGNAL_NAMES[j]} [{SIGNAL_UNITS[j]}]" for j in _EXTRA))
+
+# Table 8 measurement range of each output: the normaliser when the reference output is
+# identically zero (an undriven valve), so that a spurious signal still counts as error.
+OUTPUT_RANGE = {"i_sl": 4.0, "i_bl": 4.0, "i_se": 4.0, "i_be": 4.0, "p_ch": 16e5, "x_pst": 0.04}
+
+
+@dataclasses.dataclass(frozen=True)
+class Trace:
+    t: np.ndarray  # (n,) s
+    x: np.ndarray  # (n, 16) states, STATE_NAMES order
+    s: np.ndarray  # (n, N_SIGNALS) signals, SIGNAL_NAMES order
+
+    def __post_init__(self):
+        n = len(self.t)
+        if self.x.shape != (n, N_STATES) or self.s.shape != (n, N_SIGNALS):
+            raise ValueError("trace: t, x and s must have the same number of rows")
+
+    def column(self, name: str) -> np.ndarray:
+        """A state or signal by name."""
+        if name in STATE_NAMES:
+            return self.x[:, STATE_NAMES.index(name)]
+        return self.s[:, SIGNAL_NAMES.index(name)]
+
+    @property
+    def y(self) -> np.ndarray:
+        """The outputs of eq. (54), (n, 6)."""
+        return self.s[:, : len(OUTPUT_NAMES)]
+
+    def write_csv(self, path) -> None:
+        with open(path, "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(HEADER)
+            rows = np.column_stack([self.t, self.x, self.s[:, list(_EXTRA)]])
+            writer.writerows([repr(float(v)) for v in row] for row in rows)
+
+    @classmethod
+    def read_csv(cls, path) -> "Trace":
+        path = Path(path)
+        try:
+            with open(path, newline="") as f:
+                rows = list(csv.reader(f))
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read trace: {exc.strerror}") from exc
+        if not rows or tuple(c.strip() for c in rows[0]) != HEADER:
+            raise ConfigError(f"{path}: not a trace: the header must be {','.join(HEADER)}")
+        try:
+            data = np.array([[float(v) for v in row] for row in rows[1:]], dtype=float)
+        except ValueError:
+            bad = next(n for n, row in enumerate(rows[1:], 1) if not _numbers(row))
+            raise ConfigError(f"{path}: row {bad}: not all numbers") from None
+        if data.ndim != 2 or data.shape[1] != len(HEADER):
+            raise ConfigError(f"{path}: every row needs {len(HEADER)} values")
+        s = np.empty((len(data), N_SIGNALS))
+        s[:, list(_EXTRA)] = data[:, 1 + N_STATES:]
+        for j, k in _FROM_STATE:
+            s[:, j] = data[:, 1 + k]
+        return cls(data[:, 0], data[:, 1 : 1 + N_STATES], s)
+
+
+def _numbers(row) -> bool:
+    try:
+        [float(v) for v in row]
+    except ValueError:
+        return False
+    return True
+
+
+@dataclasses.dataclass(frozen=True)
+class ErrorMeasure:
+    e: dict  # output name -> e_kj of eq. (83)
+    partial: float  # eq. (85)
+
+
+def error_measure(ref: Trace, test: Trace) -> ErrorMeasure:
+    """Relative RMS error of each output of ``test`` against ``ref`` (eqs. 83-85).
+
+    e_kj = sqrt((1/T) int ((y_ref - y) / mean(y_ref))^2 dt), mean = integral mean of |y_ref| over
+    the reference's span; ``test`` is interpolated linearly onto the reference's instants.
+    """
+    t = ref.t
+    if len(t) < 2 or test.t[0] > t[0] or test.t[-1] < t[-1]:
+        raise ValueError("error measure: the test trace must cover the reference's time span")
+    span = t[-1] - t[0]
+    e = {}
+    for j, name in enumerate(OUTPUT_NAMES):
+        y_ref = ref.y[:, j]
+        y = np.interp(t, test.t, test.y[:, j])
+        scale = np.trapezoid(np.abs(y_ref), t) / span or OUTPUT_RANGE[name]
+        e[name] = math.sqrt(np.trapezoid(((y_ref - y) / scale) ** 2, t) / span)
+    return ErrorMeasure(e, math.sqrt(sum(v * v for v in e.values())))
+
+
+def total(partials) -> float:
+    """The total error over n cases, eq. (86): sqrt of the mean squared partial error."""
+    partials = list(partials)
+    return math.sqrt(sum(v * v for v in partials) / len(partials))
