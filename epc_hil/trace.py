@@ -9,7 +9,7 @@ import numpy as np
 
 from epc_hil.errors import ConfigError
 from epc_hil.plant.state import (
-    N_SIGNALS, N_STATES, OUTPUT_NAMES, SIGNAL_NAMES, SIGNAL_UNITS, STATE_NAMES, STATE_UNITS,
+    N_SIGNALS, N_STATES, OUTPUT_NAMES, SIGNAL_NAMES, SIGNAL_UNITS, STATE_NAMES, STATE_UNITS, VALVES,
 )
 
 # Signals that are not states go after the states in a CSV (the outputs are states already).
@@ -113,3 +113,29 @@ def total(partials) -> float:
     """The total error over n cases, eq. (86): sqrt of the mean squared partial error."""
     partials = list(partials)
     return math.sqrt(sum(v * v for v in partials) / len(partials))
+
+
+def valve_delays(trace: Trace, profile, x_seat, x_full) -> dict:
+    """Opening and closing delays of each valve's first pulse in ``profile``.
+
+    Opening: from the duty's rise until the armature reaches full stroke ``x_full[k]``;
+    closing: from its fall until the armature is back on the seat ``x_seat[k]``. None when
+    the trace ends first; valves never driven are left out.
+    """
+    delays = {"open": {}, "close": {}}
+    for k, valve in enumerate(VALVES):
+        on = np.flatnonzero(profile.u[:, k] > 0.0)
+        if len(on) == 0:
+            continue
+        t_on = profile.t[on[0]]
+        off = np.flatnonzero((profile.u[:, k] == 0.0) & (profile.t > t_on))
+        x = trace.column(f"x_{valve}")
+        delays["open"][valve] = _first_after(trace.t, t_on, x >= x_full[k])
+        if len(off):
+            delays["close"][valve] = _first_after(trace.t, profile.t[off[0]], x <= x_seat[k])
+    return delays
+
+
+def _first_after(t, t0, condition):
+    hits = np.flatnonzero((t >= t0) & condition)
+    return float(t[hits[0]] - t0) if len(hits) else None
