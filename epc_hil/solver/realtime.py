@@ -5,11 +5,13 @@ plant falls into blocks that each get the treatment their stiffness asks for
 (``docs/solver.md`` has the measurements behind each choice):
 
 - **valves**: a valve (current, velocity, stroke) depends only on its own duty and the
-  supply voltage, and its end stops are stiff (1e7 N/m on a 12 g armature). Each takes the
-  linearly implicit trapezoidal rule on substeps of at most ``valve_step``, with a
-  forward-difference Jacobian of its three states; a step that would cross a stop edge is
-  re-linearised on the far side, where the stop acts. A valve at rest (closed and
-  unpowered, or held open at its steady current) is not integrated at all.
+  supply voltage, and its end stops are stiff (1e7 N/m on a 12 g armature). Each period a
+  valve is in one of three modes. At rest (closed and unpowered, or open at its steady
+  current): not integrated at all. Held on a stop: one step over the period, the current
+  by exponential Euler (its RL circuit is linear while the armature stands), the armature
+  by backward Euler onto the stop's balance. Moving: the linearly implicit trapezoidal
+  rule on substeps of at most ``valve_step``, with a forward-difference Jacobian of its
+  three states, re-linearised on the far side of a stop edge it crosses.
 - **chamber gas** (m_ch, p_ch): slow; explicit Euler on substeps of at most ``gas_step``,
   with the valve strokes of the substep's middle.
 - **piston**: implicit Euler in velocity with Coulomb friction as a set-valued force, so it
@@ -49,8 +51,8 @@ SEEN = LIN + 18 + 9 * N_VALVES  # the period, U_sup, the duties and p of the las
 MEMO = SEEN + 2 + N_VALVES + P.N_P  # what each valve's mode learnt, laid out as below
 LOAD = MEMO + 5 * N_VALVES  # the load curve: load_x, then load_F
 # Within LIN: an iteration matrix I - (h/2) J (row-major), the rates at the step's start,
-# the rates where J is taken, the increment, then each valve's J (row-major), kept over
-# the period: the Jacobian changes slowly but at the stop edges, where it is taken anew.
+# the rates where J is taken, the increment, then each valve's J (row-major), kept over a
+# gas substep: the Jacobian changes slowly but at the stop edges, where it is taken anew.
 W, RATE, BASE, INCR, JAC = 0, 9, 12, 15, 18
 # Within MEMO, per valve (5 entries each), valid while its duty, U_sup, p and the period
 # stay as they were: at rest (1) or not (0); the stop it is held on (0: none known); there
@@ -336,10 +338,10 @@ def _advance(w, u, d):
         elif not _valve_pinned_step(k, x, u[k], U_sup, p, dt, f, trial, memo):
             memo[5 * k + HELD_SIDE] = 0.0
             moving |= 1 << k
-    for g in range(n_gas):
+    for _ in range(n_gas):
         for k in range(N_VALVES):
             if moving & (1 << k):
-                _valve_substeps(k, x, u[k], U_sup, p, h, n_half, g == 0, f, trial, lin)
+                _valve_substeps(k, x, u[k], U_sup, p, h, n_half, True, f, trial, lin)
         for j in range(M_CH):
             mid[j] = x[j]
         for k in range(N_VALVES):
