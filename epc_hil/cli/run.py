@@ -24,19 +24,14 @@ def add_subparser(subparsers) -> None:
         "SIGTERM or after --duration; the logs are closed and a summary printed either way.",
     )
     can.cli.add_bus_arguments(parser)
-    add_run_arguments(parser)
-    parser.set_defaults(func=_run)
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of a run besides the bus (shared with commands that run the loop)."""
     parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
     parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
     parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
     parser.add_argument("--scenario", help="fault scenario TOML to run")
     parser.add_argument("--json", metavar="FILE", help="with --scenario: write the verdicts as JSON")
     parser.add_argument("--junit", metavar="FILE", help="with --scenario: write the verdicts as JUnit XML")
-    parser.add_argument("--initial", help="named initial plant state (default: engaged, the chamber exhausted)")
+    parser.add_argument("--initial",
+                        help="named initial plant state (default: engaged, the chamber exhausted)")
     parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
                         help="plant stepper (default: %(default)s)")
     parser.add_argument("--period", type=seconds, default=1e-3, metavar="T",
@@ -50,10 +45,11 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log", metavar="FILE",
                         help="log every frame; the suffix picks the format (.blf, .asc, .log)")
     parser.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant")
-    parser.add_argument("--trace-rate", type=float, default=100.0, metavar="HZ",
+    parser.add_argument("--trace-rate", type=_positive, default=100.0, metavar="HZ",
                         help="rows per simulated second in --trace (default: %(default)s)")
     parser.add_argument("--status-every", type=seconds, default=0.5, metavar="T",
                         help="wall time between live status lines (default: 0.5s)")
+    parser.set_defaults(func=_run)
 
 
 _UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0}
@@ -72,6 +68,16 @@ def seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 1ms, 500us, 2.5s)")
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
     return value
 
 
