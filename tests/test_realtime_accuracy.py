@@ -40,3 +40,10 @@ def test_validate_json_of_one_case_is_one_object_and_exits_zero_within_the_limit
     assert set(row["errors"]) == set(OUTPUT_NAMES)
     assert 0.0 <= row["partial"] <= LIMIT and result["passed"] is True
     assert row["reference_seconds"] > 0.0 and row["realtime_seconds"] > 0.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("period", [0.5e-3, 10e-3])
+def test_the_gear_shift_stays_within_the_limit_at_either_end_of_the_period_range(period):
+    row = validate(["gearshift"], period=period)["cases"]["gearshift"]
+    assert row["partial"] <= LIMIT, f"{100 * row['partial']:.3f} % at {period * 1e3:g} ms"

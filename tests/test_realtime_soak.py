@@ -9,9 +9,10 @@ from epc_hil.plant.state import D_DOMAIN_HI, D_DOMAIN_LO, N_STATES, STATE_NAMES
 from epc_hil.solver.bench import check_physical, soak
 
 
-def test_five_simulated_minutes_of_random_commands_and_disturbances_stay_finite_and_physical():
-    r = soak(300.0)
-    assert r["sim_seconds"] == pytest.approx(300.0)
+@pytest.mark.parametrize("dt, seconds", [(1e-3, 300.0), (0.5e-3, 60.0), (10e-3, 300.0)])
+def test_minutes_of_random_commands_and_disturbances_stay_finite_and_physical(dt, seconds):
+    r = soak(seconds, dt=dt)
+    assert r["sim_seconds"] == pytest.approx(seconds)
     d_lo, d_hi = np.array(r["disturbance_min"]), np.array(r["disturbance_max"])
     assert np.all(d_lo < D_DOMAIN_LO) and np.all(d_hi > D_DOMAIN_HI)  # beyond IC2 on every side
     lo, hi = r["state_min"], r["state_max"]
