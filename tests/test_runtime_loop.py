@@ -7,7 +7,9 @@ import pytest
 from epc_hil.codec import EcuCodec, PlantCodec, load
 from epc_hil.codec.frames import CRC_ERROR
 from epc_hil.plant.params import load_params
-from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, M_CH, P_CH, SIGNAL_NAMES, U_SUP
+from epc_hil.errors import PlantDomainError
+from epc_hil.plant import params
+from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, M_CH, P_CH, SIGNAL_NAMES, T_SUP, U_SUP
 from epc_hil.runtime.build import initial_state, make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
@@ -226,3 +228,26 @@ def test_two_runs_on_the_virtual_clock_give_the_same_frames_byte_for_byte(tmp_pa
               for p in (tmp_path / "a.blf", tmp_path / "b.blf")]
     assert logged[0] == logged[1]
     assert (tmp_path / "a.blf").read_bytes() == (tmp_path / "b.blf").read_bytes()
+
+
+class HotSupplyShortedValve(SupplyDip):
+    """Supply air at 3000 K through a big load valve whose power stage is shorted."""
+
+    def start(self, stepper, codec, d):
+        self.p = stepper.p
+
+    def step(self, t, d):
+        d[T_SUP] = 3000.0
+        self.p[params.valve_index(INPUT_NAMES.index("md_bl"), params.PWS_MODE)] = params.PWS_SHORTED
+
+
+def test_a_plant_leaving_its_domain_stops_the_run_with_the_diagnosis_and_closed_logs(request, tmp_path):
+    b = Bench(request.node.name, scenario=HotSupplyShortedValve(), log=tmp_path / "run.blf")
+    try:
+        with pytest.raises(PlantDomainError, match="T_ch"):
+            b.emulator.run(1.0)
+        assert b.emulator.summary()["stopped_by"].startswith("PlantDomainError: plant left its physical domain")
+        assert b.t < 0.5
+        assert len(list(can.LogReader(tmp_path / "run.blf"))) == sum(b.emulator.frames_out.values()) > 5
+    finally:
+        b.close()

@@ -35,7 +35,9 @@ class FrameLog:
         self.frames += 1
 
     def close(self) -> None:
-        self._writer.stop()
+        if self._writer is not None:
+            self._writer.stop()
+            self._writer = None
 
 
 class PlantTrace:
