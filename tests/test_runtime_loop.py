@@ -1,5 +1,7 @@
 """The period loop on the virtual clock and python-can's virtual bus, with an ECU on the far end."""
 
+import time
+
 import can
 import numpy as np
 import pytest
@@ -12,9 +14,10 @@ from epc_hil.plant import params
 from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, M_CH, P_CH, SIGNAL_NAMES, T_SUP, U_SUP
 from epc_hil.runtime.build import initial_state, make_stepper
 from epc_hil.runtime.bus import BusLink
-from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.log import FrameLog
 from epc_hil.runtime.loop import Emulator
+from epc_hil.solver.base import Stepper
 
 PERIOD = 1e-3
 P_CH_SIGNAL = SIGNAL_NAMES.index("p_ch")
@@ -251,3 +254,42 @@ def test_a_plant_leaving_its_domain_stops_the_run_with_the_diagnosis_and_closed_
         assert len(list(can.LogReader(tmp_path / "run.blf"))) == sum(b.emulator.frames_out.values()) > 5
     finally:
         b.close()
+
+
+class SlowOnce(Stepper):
+    """The real plant, with one advance that takes ``hold`` s of wall time."""
+
+    def __init__(self, inner, at_call, hold):
+        self.inner, self.at_call, self.hold = inner, at_call, hold
+        self.calls = []  # wall time of every advance
+
+    t = property(lambda self: self.inner.t)
+    x = property(lambda self: self.inner.x)
+    p = property(lambda self: self.inner.p)
+
+    def advance(self, u, d, dt):
+        self.calls.append(time.perf_counter())
+        if len(self.calls) == self.at_call:
+            time.sleep(self.hold)
+        self.inner.advance(u, d, dt)
+
+    def signals(self, u, d):
+        return self.inner.signals(u, d)
+
+    def reset(self, x0, t0=0.0):
+        self.inner.reset(x0, t0)
+
+
+def test_an_overrun_is_counted_and_the_loop_skips_the_missed_periods_instead_of_bursting(request):
+    period = 2e-3
+    plant = SlowOnce(make_stepper("realtime", load_params(), initial_state("engaged")),
+                     at_call=11, hold=4.5 * period)
+    link = BusLink(lambda: can.Bus(interface="virtual", channel=request.node.name), lambda t, text: None)
+    emulator = Emulator(link, PlantCodec(MATRIX, seed=0), plant, RealTimeClock(period))
+    summary = emulator.run(0.05)
+    assert summary["overruns"] >= 1 and emulator.clock.skipped >= 4
+    slow = plant.calls[plant.at_call - 1]
+    after = [c for c in plant.calls if slow < c <= slow + 4.5 * period + 5 * period]
+    # In the five periods after the slow one ends, a loop catching up would run the four missed
+    # periods back to back as well (nine cycles); on the grid there are at most six.
+    assert len(after) <= 6
