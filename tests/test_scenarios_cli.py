@@ -67,3 +67,22 @@ def test_run_prints_verdicts_writes_reports_and_fails_when_an_expectation_fails(
     (result,) = json.loads(report.read_text())
     assert [e["passed"] for e in result["expectations"]] == [True, False]
     assert 'failures="1"' in junit.read_text()
+
+
+def test_simulate_runs_a_scenario_offline_with_a_plant_trace(tmp_path, capsys):
+    path = tmp_path / "hold.toml"
+    path.write_text(SCRIPTED)
+    out, report = tmp_path / "trace.csv", tmp_path / "r.json"
+    assert main(["simulate", "--scenario", str(path), "--solver", "realtime", "--out", str(out),
+                 "--dt-out", "0.01", "--json", str(report)]) == 1
+    assert "FAIL  the piston moved" in capsys.readouterr().out
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("t [s],i_sl [A]") and len(rows) == 1 + 6  # 0, 10, ..., 50 ms
+    assert json.loads(report.read_text())[0]["passed"] is False
+
+
+def test_simulate_takes_a_scenario_or_cases_not_both(tmp_path, capsys):
+    path = tmp_path / "hold.toml"
+    path.write_text(SCRIPTED)
+    assert main(["simulate", "engage-se", "--scenario", str(path)]) == 1
+    assert "not several" in capsys.readouterr().err

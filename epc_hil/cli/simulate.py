@@ -6,6 +6,7 @@ Several cases go into one figure, overlaid as in the paper's Figs. 4 and 5
 
 import argparse
 
+from epc_hil.cli.scenarios import add_report_arguments
 from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import CASES, INITIAL_STATES
 
@@ -49,6 +50,10 @@ def add_subparser(subparsers) -> None:
                         help="override one parameter (SI units, as in model/table7.toml)")
     parser.add_argument("--out", metavar="FILE", help="CSV trace ({case} is replaced by the case name)")
     parser.add_argument("--plot", metavar="FILE.png", help="figure laid out as the paper's Figs. 4, 5, 8")
+    parser.add_argument("--scenario", metavar="FILE",
+                        help="a fault scenario instead of a case, on the virtual clock (docs/scenarios.md); "
+                             "--out then traces the plant every --dt-out")
+    add_report_arguments(parser)
     parser.set_defaults(func=_run)
 
 
@@ -59,6 +64,8 @@ def _run(args) -> int:
 
     params = load_params(overrides=args.params, load_curve=args.load_curve)
     params = params.replace(**_settings(args.set))
+    if args.scenario:
+        return _scenario(args, params)
     runs = _runs(args)
     if args.out and len(runs) > 1 and "{case}" not in args.out:
         raise ConfigError("--out: several cases need '{case}' in the file name")
@@ -72,6 +79,18 @@ def _run(args) -> int:
     if args.plot:
         _plot(results, args.plot)
     return 0
+
+
+def _scenario(args, params) -> int:
+    from epc_hil.runtime.log import PlantTrace
+    from epc_hil.scenarios.runner import run_files
+
+    if args.cases or args.profile:
+        raise ConfigError("give case names, --profile or --scenario, not several")
+    trace = PlantTrace(args.out, args.dt_out) if args.out else None
+    outcomes = run_files([args.scenario], lambda: SOLVERS[args.solver](params, INITIAL_STATES["engaged"]),
+                         json_path=args.json, junit_path=args.junit, trace=trace)
+    return 0 if all(o.passed for o in outcomes) else 1
 
 
 def _strokes(params):
