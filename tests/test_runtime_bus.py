@@ -170,3 +170,21 @@ def test_the_plant_runs_on_while_the_bus_is_gone_and_frames_resume_after_reconne
     assert frames_at_peer() > 10
     bus = emulator.summary()["bus"]
     assert bus["disconnects"] == 1 and bus["reconnects"] == 1
+
+
+def test_a_bus_that_opens_but_still_fails_is_retried_ever_more_slowly(rig):
+    adapter, link, _, events = rig
+    t = 0.0
+    for _ in range(6):  # the interface is down: opening works, every send fails
+        adapter.opened[-1].broken = True
+        while link.up:
+            link.send(t, frame())
+            t += 0.001
+        t = link._retry_at
+        link.drain(t)
+    waits = [float(text.split("retrying in ")[1].split(" s")[0]) for _, text in events if "bus lost" in text]
+    assert waits == [0.1, 0.2, 0.4, 0.8, 1.6, 3.2]
+    assert link.send(t, frame())  # the interface is up again: frames flow, the back-off restarts
+    adapter.opened[-1].broken = True
+    link.drain(t)
+    assert "retrying in 0.1 s" in events[-1][1]

@@ -79,6 +79,9 @@ class BusLink:
                 self._lose(t, f"send failing for {t - self._failing_since:.3f} s: {exc}")
             return False
         self._failing_since = None
+        # Only a bus that carries frames again has recovered: an interface that is still down
+        # may open fine and fail on the first send, and must not be retried ever faster.
+        self._backoff = self._backoff_min
         return True
 
     def close(self) -> None:
@@ -101,7 +104,11 @@ class BusLink:
             pass  # the adapter is already gone; nothing left to release
         self.bus = None
         self._failing_since = None
+        self._retry_later(t)
+
+    def _retry_later(self, t: float) -> None:
         self._retry_at = t + self._backoff
+        self._backoff = min(2 * self._backoff, self._backoff_max)
 
     def _reconnect(self, t: float) -> None:
         if t < self._retry_at:
@@ -109,10 +116,8 @@ class BusLink:
         try:
             self.bus = self._open_bus()
         except (can.CanError, OSError, ValueError) as exc:
-            self._backoff = min(2 * self._backoff, self._backoff_max)
-            self._retry_at = t + self._backoff
             self._report(t, f"bus still unavailable ({exc}); next try in {self._backoff:.1f} s")
+            self._retry_later(t)
             return
         self.counts["reconnects"] += 1
-        self._backoff = self._backoff_min
         self._report(t, "bus back")
