@@ -37,16 +37,19 @@ def _plant_text(r: dict) -> str:
     lines = [
         f"plant, real-time solver, {rtf['sim_seconds']:g} s of random valve commands at "
         f"{rtf['period'] * 1e3:g} ms:",
-        f"  real-time factor    {rtf['rtf_cpu']:8.0f} x on its core ({rtf['rtf_wall']:.0f} x by the wall clock)",
+        f"  real-time factor    {rtf['rtf_cpu']:8.0f} x on its core "
+        f"({rtf['rtf_wall']:.0f} x by the wall clock)",
     ]
-    for key, what in (("advance_1ms", "random commands"), ("advance_1ms_all_switching", "all valves switching")):
+    for key, what in (("advance_1ms", "random commands"),
+                      ("advance_1ms_all_switching", "all valves switching")):
         cost = r[key]
-        lines.append(f"  one advance, {what:20s} median {cost['median_us']:.2f} us, p99 {cost['p99_us']:.2f} us, "
-                     f"max {cost['max_us']:.1f} us over {cost['calls']} calls "
+        lines.append(f"  one advance, {what:20s} median {cost['median_us']:.2f} us, "
+                     f"p99 {cost['p99_us']:.2f} us, max {cost['max_us']:.1f} us over {cost['calls']} calls "
                      f"({100 * cost['share_of_period_median']:.2f} % of the period)")
     for name, s in start.items():
-        lines.append(f"  start-up, {name:4s}     imports {s['imports_s']:.2f} s, stepper {s['construct_s']:.3f} s, "
-                     f"first advance {s['first_advance_s']:.2f} s, next {1e6 * s['second_advance_s']:.0f} us")
+        lines.append(f"  start-up, {name:4s}     imports {s['imports_s']:.2f} s, "
+                     f"stepper {s['construct_s']:.3f} s, first advance {s['first_advance_s']:.2f} s, "
+                     f"next {1e6 * s['second_advance_s']:.0f} us")
     return "\n".join(lines)
 
 
@@ -97,8 +100,8 @@ def _codec_text(r: dict) -> str:
 SECTIONS = {
     "plant": Section("--plant", "the real-time solver: real-time factor, cost of one advance, start-up",
                      _plant, _plant_text),
-    "soak": Section("--soak", "a soak of SECONDS simulated (default 3600) of random commands and disturbances",
-                    _soak, _soak_text),
+    "soak": Section("--soak", "a soak of SECONDS simulated (default 3600) of random commands and "
+                    "disturbances", _soak, _soak_text),
     "loop": Section("--loop", "the period loop with an ECU peer against the bare pacing loop (the floor): "
                     "lateness, execution time, overruns, round trip", _loop, _loop_text),
     "codec": Section("--codec", "the CAN codec's work in one 1 ms period: a command in, the frames due out",

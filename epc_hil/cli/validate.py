@@ -63,8 +63,9 @@ def table(result: dict) -> str:
              f"{result['rtol']:g}), eqs. (83)-(86), outputs every {result['period'] * 1e3:g} ms",
              head, "-" * len(head)]
     for k, (name, r) in enumerate(result["cases"].items(), start=1):
-        lines.append(f"{k:2d}  {name:16s}" + "".join(f"{100 * r['errors'][n]:8.3f}" for n in OUTPUT_NAMES)
-                     + f"{100 * r['partial']:9.3f}   {r['reference_seconds']:9.2f}s {r['realtime_seconds']:9.3f}s")
+        errors = "".join(f"{100 * r['errors'][n]:8.3f}" for n in OUTPUT_NAMES)
+        lines.append(f"{k:2d}  {name:16s}{errors}{100 * r['partial']:9.3f}   "
+                     f"{r['reference_seconds']:9.2f}s {r['realtime_seconds']:9.3f}s")
     lines.append("-" * len(head))
     lines.append(f"{'total':18s}" + " " * 8 * len(OUTPUT_NAMES) + f"{100 * result['total']:9.3f}")
     verdict = "met" if result["passed"] else "EXCEEDED"
@@ -87,5 +88,6 @@ def add_subparser(subparsers) -> None:
                         help=f"run only this case (repeatable; default all: {', '.join(CASES)})")
     parser.add_argument("--period", type=float, default=1e-3, metavar="S",
                         help="I/O period of the real-time solver and output interval (default 0.001)")
-    parser.add_argument("--rtol", type=float, default=1e-8, help="the reference's relative tolerance (default 1e-8)")
+    parser.add_argument("--rtol", type=float, default=1e-8,
+                        help="the reference's relative tolerance (default 1e-8)")
     parser.set_defaults(func=_run)

@@ -56,7 +56,7 @@ LOAD = MEMO + 5 * N_VALVES  # the load curve: load_x, then load_F
 W, RATE, BASE, INCR, JAC = 0, 9, 12, 15, 18
 # Within MEMO, per valve (5 entries each), valid while its duty, U_sup, p and the period
 # stay as they were: at rest (1) or not (0); the stop it is held on (0: none known); there
-# dI/di of the current, and da/dx, da/dv of the armature.
+# d(di/dt)/di of the current, and da/dx, da/dv of the armature's acceleration.
 RESTING, HELD_SIDE, HELD_RATE, HELD_DA_DX, HELD_DA_DV = range(5)
 
 EDGE_SPLIT = 8  # parts of a valve substep that reaches or leaves a stop
@@ -74,7 +74,9 @@ BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes
 @jit
 def _solve3(lin):
     """lin[INCR] = lin[W]^-1 lin[RATE] (Cramer's rule: cheaper than LU at this size)."""
-    a11, a12, a13, a21, a22, a23, a31, a32, a33 = lin[0], lin[1], lin[2], lin[3], lin[4], lin[5], lin[6], lin[7], lin[8]
+    a11, a12, a13 = lin[W], lin[W + 1], lin[W + 2]
+    a21, a22, a23 = lin[W + 3], lin[W + 4], lin[W + 5]
+    a31, a32, a33 = lin[W + 6], lin[W + 7], lin[W + 8]
     b1, b2, b3 = lin[RATE], lin[RATE + 1], lin[RATE + 2]
     c1, c2, c3 = a22 * a33 - a23 * a32, a23 * a31 - a21 * a33, a21 * a32 - a22 * a31
     det = a11 * c1 + a12 * c2 + a13 * c3
