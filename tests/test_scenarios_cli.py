@@ -86,3 +86,14 @@ def test_simulate_takes_a_scenario_or_cases_not_both(tmp_path, capsys):
     path.write_text(SCRIPTED)
     assert main(["simulate", "engage-se", "--scenario", str(path)]) == 1
     assert "not several" in capsys.readouterr().err
+
+
+def test_a_live_run_marks_every_fault_event_in_the_frame_log(tmp_path, capsys, request):
+    path = tmp_path / "hold.toml"
+    path.write_text(SCRIPTED)
+    log = tmp_path / "run.asc"
+    main(["run", "-i", "virtual", "-c", request.node.name, "--clock", "virtual", "--scenario", str(path),
+          "--log", str(log)])
+    assert "apply  offset (sensor.offset" in capsys.readouterr().err
+    markers = [line for line in log.read_text().splitlines() if "sensor.offset" in line]
+    assert len(markers) == 1 and markers[0].split()[0] == "0.010000"

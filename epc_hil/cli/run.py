@@ -92,6 +92,8 @@ def _run(args) -> int:
         bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=args.params, scenario=scenario,
         initial=args.initial, solver=args.solver, period=args.period, clock=args.clock,
         log=args.log, trace=args.trace, trace_rate=args.trace_rate)
+    if scenario is not None and emulator.frame_log is not None:
+        _mark_events(scenario, emulator)
     print(describe(emulator, args), file=sys.stderr)
     live = _LiveStatus(sys.stderr)
     try:
@@ -109,6 +111,17 @@ def _scenario(path):
     if path is None:
         return None
     return ScenarioRun(load_scenario(path), on_event=lambda record: print(record, file=sys.stderr))
+
+
+def _mark_events(scenario, emulator) -> None:
+    """Every fault event also as a marker in the frame log, among the frames of its period."""
+    show = scenario.on_event
+
+    def on_event(record):
+        show(record)
+        emulator.frame_log.event(str(record).strip(), emulator.clock.epoch + emulator.clock.now())
+
+    scenario.on_event = on_event
 
 
 def describe(emulator, args) -> str:

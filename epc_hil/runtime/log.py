@@ -34,6 +34,13 @@ class FrameLog:
         self._writer.on_message_received(entry)
         self.frames += 1
 
+    def event(self, text: str, timestamp: float) -> None:
+        """A text marker among the frames (a scenario's fault event), where the format has
+        them: ASC and BLF do, the plain .log format does not."""
+        log_event = getattr(self._writer, "log_event", None)
+        if log_event is not None:
+            log_event(text, timestamp)
+
     def close(self) -> None:
         if self._writer is not None:
             self._writer.stop()
