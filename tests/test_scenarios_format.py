@@ -1,3 +1,4 @@
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -143,3 +144,10 @@ def test_a_bad_ecu_program_is_named():
 
 def test_a_start_state_without_physical_sense_is_named():
     fails(minimal(start={"states": {"p_ch": -1e5}}), "start.states.p_ch", "must be >")
+
+
+def test_the_example_of_the_format_reference_is_a_valid_scenario():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "scenarios.md").read_text()
+    s = parse_scenario(tomllib.loads(text.split("```toml")[1].split("```")[0]), Path("docs/scenarios.md"))
+    assert [e.id for e in s.events] == ["p-sensor", "clear@1"]
+    assert [x.kind for x in s.expectations] == ["eventually", "never"]
