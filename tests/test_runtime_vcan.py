@@ -41,6 +41,7 @@ class Ecu:
     """This test's end of vcan0: commands out at their cycle time, frames in."""
 
     def __init__(self, channel):
+        self.channel = channel
         self.bus = can.Bus(interface="socketcan", channel=channel)
         self.codec = EcuCodec(MATRIX)
         self.t0 = time.monotonic()
@@ -69,6 +70,11 @@ class Ecu:
         while "run_state" not in self.codec.status:
             assert self.now() < end, "no status frame from the emulator"
             self.drive(0.05)
+
+    def reopen(self):
+        """A socket that saw its interface go down reports it once more: start afresh."""
+        self.bus.shutdown()
+        self.bus = can.Bus(interface="socketcan", channel=self.channel)
 
     def close(self):
         self.bus.shutdown()
@@ -128,6 +134,26 @@ def test_the_command_timeout_switches_the_valves_off_over_vcan0(emulator_and_ecu
     assert ecu.codec.value("u_term_sl") < 1.0 and ecu.codec.value("i_sl") < 0.05
 
 
+def _link(state):
+    subprocess.run(["ip", "link", "set", "vcan0", state], check=True)
+
+
+def test_the_emulator_outlives_vcan0_going_down_and_comes_back_with_it(emulator_and_ecu):
+    proc, ecu, _ = emulator_and_ecu
+    ecu.drive(0.2, duties())
+    _link("down")
+    try:
+        time.sleep(1.5)  # the emulator's sends fail: it reports the bus lost and retries
+        assert proc.poll() is None
+    finally:
+        _link("up")
+    ecu.reopen()
+    ecu.codec.status.clear()
+    ecu.wait_for_status(timeout=30)  # reconnected: its status frames come again
+    ecu.drive(0.3, duties(md_sl=0.5))
+    assert ecu.codec.value("u_term_sl") > 5.0
+
+
 def test_sigterm_leaves_a_complete_blf_of_both_directions(emulator_and_ecu):
     proc, ecu, log = emulator_and_ecu
     ecu.drive(0.3, duties(md_sl=0.5))
@@ -142,3 +168,5 @@ def test_sigterm_leaves_a_complete_blf_of_both_directions(emulator_and_ecu):
         line for line in summary.splitlines() if line.startswith("frames in"))))
     assert sum(not m.is_rx for m in frames) == sent > 100
     assert sum(m.is_rx for m in frames) == received > 100
+    bus = next(line for line in summary.splitlines() if line.startswith("bus "))
+    assert re.search(r"disconnects [1-9]", bus) and re.search(r"reconnects [1-9]", bus)
