@@ -227,7 +227,8 @@ def _check_consistency(origin: str, v: dict) -> None:
         raise ConfigError(f"{origin}: x_lim2_pst must exceed x_lim1_pst")
     if not v["kappa"] > 1.0:
         raise ConfigError(f"{origin}: kappa must exceed 1, got {v['kappa']}")
-    if not v["P_lin"] < 1.0:
-        raise ConfigError(f"{origin}: P_lin must be below 1, got {v['P_lin']}")
+    P_crit = (2.0 / (v["kappa"] + 1.0)) ** (v["kappa"] / (v["kappa"] - 1.0))
+    if not P_crit < v["P_lin"] < 1.0:
+        raise ConfigError(f"{origin}: P_lin must lie between P_crit = {P_crit:.4f} and 1, got {v['P_lin']}")
     if v["T_ch_max"] <= v["T_ch_min"]:
         raise ConfigError(f"{origin}: T_ch_max must exceed T_ch_min")
