@@ -71,8 +71,8 @@ def _stderr_lines(proc) -> queue.Queue:
     return lines
 
 
-@pytest.mark.parametrize("suffix", [".blf", ".asc"])
-def test_sigterm_closes_a_complete_readable_log_and_prints_the_summary(tmp_path, suffix):
+@pytest.mark.parametrize("suffix, stop", [(".blf", signal.SIGTERM), (".asc", signal.SIGINT)])
+def test_a_stop_signal_closes_a_complete_readable_log_and_prints_the_summary(tmp_path, suffix, stop):
     log = tmp_path / f"run{suffix}"
     proc = subprocess.Popen(
         [sys.executable, "-m", "epc_hil", "run", "-i", "virtual", "-c", "sigterm", "--log", str(log),
@@ -83,13 +83,13 @@ def test_sigterm_closes_a_complete_readable_log_and_prints_the_summary(tmp_path,
         while not (seen and seen[-1].startswith("t ")):  # the first live status line
             seen.append(lines.get(timeout=120))
             assert seen[-1] is not None, "".join(seen[:-1])
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(stop)
         proc.wait(timeout=60)
         summary = proc.stdout.read()
     finally:
         proc.kill()
     assert proc.returncode == 0
-    assert "stopped: SIGTERM" in summary
+    assert f"stopped: {stop.name}" in summary
     out = next(line for line in summary.splitlines() if line.startswith("frames out"))
     sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", out))
     frames = list(can.LogReader(log))
