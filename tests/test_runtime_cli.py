@@ -95,3 +95,16 @@ def test_a_stop_signal_closes_a_complete_readable_log_and_prints_the_summary(tmp
     frames = list(can.LogReader(log))
     assert len(frames) == sent > 10
     assert all(not m.is_rx for m in frames)
+
+
+def test_the_bus_may_come_from_python_cans_config_file(no_can_config, tmp_path, capsys):
+    (tmp_path / ".canrc").write_text("[default]\ninterface = virtual\nchannel = from-canrc\n")
+    assert main(["run", "--clock", "virtual", "--duration", "10ms"]) == 0
+    assert "epc-hil run on Virtual bus channel from-canrc" in capsys.readouterr().err
+
+
+def test_the_bus_may_come_from_python_cans_environment_variables(no_can_config, monkeypatch, capsys):
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "from-env")
+    assert main(["run", "--clock", "virtual", "--duration", "10ms"]) == 0
+    assert "epc-hil run on Virtual bus channel from-env" in capsys.readouterr().err
