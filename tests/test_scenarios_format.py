@@ -122,6 +122,7 @@ def test_clear_and_expectation_anchors_must_name_events():
 def test_eventually_needs_a_deadline_and_one_kind_per_expectation():
     fails(minimal(expect=[{"eventually": "p_ch > 2e5"}]), "expect[0].within", "needs a deadline")
     fails(minimal(expect=[{"always": "p_ch > 0", "never": "p_ch < 0"}]), "expect[0]", "exactly one of")
+    fails(minimal(expect=[{"eventually": "p_ch > 2e5", "within": 0.5, "for": 0.2}]), "expect[0].within", "ends after the window")
 
 
 def test_commands_must_come_in_time_order():

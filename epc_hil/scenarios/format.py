@@ -276,6 +276,10 @@ def _expectations(r: _Reader, data, event_ids) -> tuple[Expectation, ...]:
             for k in ("within", "hold"):
                 if k in row:
                     r.fail(f"{where}{k}", f"only for 'eventually', not for '{kind}'")
+        within = r.number(row, "within", where, lo=0.0) if "within" in row else None
+        span = r.number(row, "for", where, lo=0.0, lo_open=True) if "for" in row else None
+        if within is not None and span is not None and within > span:
+            r.fail(f"{where}within", f"{within!r} s ends after the window ({span!r} s)")
         hold = row.get("hold", False)
         if not isinstance(hold, bool):
             r.fail(f"{where}hold", f"{hold!r} is not true or false")
@@ -286,8 +290,8 @@ def _expectations(r: _Reader, data, event_ids) -> tuple[Expectation, ...]:
             condition=r.condition(row, kind, where),
             after=after,
             start=r.number(row, "from", where, lo=0.0, default=0.0),
-            within=r.number(row, "within", where, lo=0.0) if "within" in row else None,
-            span=r.number(row, "for", where, lo=0.0, lo_open=True) if "for" in row else None,
+            within=within,
+            span=span,
             hold=hold,
         ))
     return tuple(out)
