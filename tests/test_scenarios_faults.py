@@ -231,6 +231,7 @@ def test_a_message_the_emulator_does_not_send_is_rejected():
     ("bus.drop", {"message": "EPC_Chamber", "every": 0}, "every", "outside"),
     ("bus.drop", {"message": "EPC_Chamber", "every": 2.5}, "every", "not an integer"),
     ("bus.drop", {"message": "EPC_Chamber", "rate": 1.5}, "rate", "outside"),
+    ("bus.drop", {"message": "EPC_Chamber", "rate": 0.5, "every": 2}, "rate", "not both"),
     ("temperature.supply", {"to": 0.0}, "to", "outside"),
 ])
 def test_a_bad_fault_parameter_is_named(kind, params, key, message):

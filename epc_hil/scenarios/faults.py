@@ -322,9 +322,11 @@ class DropFrames(BusFault):
     """Drop every ``every``-th frame of a message (1: all of them), or each one with
     probability ``rate`` (seeded) when a rate is given."""
 
-    def __init__(self, message: str, every: int, rate: float | None, seed: int):
+    def __init__(self, message: str, every: int | None, rate: float | None, seed: int):
         super().__init__(message)
-        self.every, self.rate, self.rng, self.count = every, rate, np.random.default_rng(seed), 0
+        if every is not None and rate is not None:
+            raise FaultParamError("rate", "give every (n-th frames) or rate (at random), not both")
+        self.every, self.rate, self.rng, self.count = every or 1, rate, np.random.default_rng(seed), 0
 
     def _dropped(self) -> bool:
         self.count += 1
@@ -466,7 +468,7 @@ _kind("sensor.drift", "reading drifting away",
       {"signal": SIGNAL, "rate": Param("number", "signal unit/s", "drift rate")}, SensorDrift)
 
 _kind("bus.drop", "frames of a message dropped: all, every n-th, or at random",
-      {"message": MESSAGE, "every": Param("integer", doc="drop every n-th frame (1: all)", default=1, lo=1),
+      {"message": MESSAGE, "every": Param("integer", doc="drop every n-th frame (1, or neither this nor rate: all)", default=None, lo=1),
        "rate": Param("number", "-", "drop probability instead", default=None, lo=0.0, hi=1.0, lo_open=True), "seed": SEED},
       DropFrames)
 _kind("bus.delay", "frames of a message delayed",
