@@ -3,9 +3,10 @@
 A shared virtual machine is late by itself: a bare sleep-and-spin loop here was late by p99
 ~0.9 ms. So the bench runs that bare loop (the floor) and then the emulator, each for the
 same time, and judges the emulator by its ratios to the floor. The peer is a thread with its
-own bus handle that toggles the small load valve and times each change until the first
-terminal voltage frame that shows it (the command-to-sensor round trip); for that one
-measurement the voltage frame goes out every period instead of at its DBC cycle time.
+own bus handle that switches between the small load and the small exhaust valve and times
+each change until the first terminal voltage frame that shows it (the command-to-sensor
+round trip); for that measurement the voltage frame goes out every period instead of at its
+DBC cycle time, so that the figure is the loop's and not the frame's cycle.
 """
 
 import dataclasses
