@@ -81,6 +81,7 @@ def test_impossible_values_are_named():
     fails(minimal(events=[{"at": 0.1, "apply": "pneumatic.chamber_leak", "diameter": -1e-3}]), "events[0].diameter", "outside")
     fails(minimal(events=[{"at": 2.0, "apply": "valve.stuck_open", "valve": "sl"}]), "events[0].at", "after the end of the run")
     fails(minimal(commands=[{"at": 0.0, "md_sl": 1.2}]), "commands[0].md_sl", "not a duty cycle")
+    fails(minimal(expect=[{"from": 1.0, "never": "x_pst > 0.02"}]), "expect[0].from", "not before the end")
     fails(minimal(duration=-1.0), "duration", "must be >")
     fails(minimal(start={"disturbances": {"p_sup": 0.0}}), "start.disturbances.p_sup", "must be >")
     fails(minimal(events=[{"at": 0.1, "apply": "valve.slow", "valve": "sl", "added_damping": 10, "duration": 0}]),

@@ -50,3 +50,11 @@ def test_a_clogged_valve_fills_the_chamber_slower(alpha_factor, passed):
     commands = [{"at": 0.0, "md_bl": 1.0}]
     events = [{"at": 0.0, "apply": "valve.clogged", "valve": "bl", "alpha_factor": alpha_factor}]
     assert verdicts(events, expect, commands) == [passed]
+
+
+def test_a_plant_leaving_its_domain_ends_the_run_with_the_diagnosis():
+    o = outcome([{"at": 0.0, "apply": "temperature.supply", "to": 3000.0}], [{"never": "x_pst > 0.03"}],
+                [{"at": 0.0, "md_sl": 1.0, "md_bl": 1.0}], duration=0.3)
+    assert "plant left its physical domain" in o.error and "T_ch" in o.error
+    assert o.t_end < 0.3 and not o.passed
+    assert "before the window closed" in o.verdicts[0].detail

@@ -28,7 +28,7 @@ class Sample:
 
 
 def watch(exp, samples, anchor=None, t_end=None):
-    m = Monitor(exp)
+    m = Monitor(exp, end=1.0)  # the scenarios of expectation() last 1 s
     for s in samples:
         m.feed(s, anchor)
     return m.finish(t_end if t_end is not None else samples[-1].t, anchor)
@@ -138,3 +138,8 @@ def test_summary_prints_pass_and_fail_with_values():
     assert "x_pst = 0.02" in lines[0]
     assert lines[1].startswith("FAIL  vents")
     assert lines[-1].endswith("FAILED")
+
+
+def test_a_run_stopped_early_fails_an_expectation_of_the_whole_run():
+    v = watch(expectation(never="x_pst > 0.03"), travel(t_end=0.6))
+    assert not v.passed and "the run ended (0.6000 s) before the window closed (1.0000 s)" in v.detail

@@ -89,7 +89,7 @@ class ScenarioRun:
         self.active: list[_Active] = []
         self.fired: dict[str, float] = {}
         self.records: list[Record] = []
-        self.monitors = [Monitor(e) for e in scenario.expectations]
+        self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
         self.fault_bits = 0
 
     def start(self, stepper, codec, d: np.ndarray) -> None:

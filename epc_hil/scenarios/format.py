@@ -169,7 +169,7 @@ def parse_scenario(data: dict, path: Path) -> Scenario:
         start=_start(r, data.get("start", {})),
         commands=_commands(r, data, duration),
         events=events,
-        expectations=_expectations(r, data, {e.id for e in events}),
+        expectations=_expectations(r, data, {e.id for e in events}, duration),
         ecu=ecu,
     )
 
@@ -258,7 +258,7 @@ def _events(r: _Reader, data, duration) -> tuple[Event, ...]:
     return tuple(events)
 
 
-def _expectations(r: _Reader, data, event_ids) -> tuple[Expectation, ...]:
+def _expectations(r: _Reader, data, event_ids, duration) -> tuple[Expectation, ...]:
     out = []
     for n, row in enumerate(r.array_of_tables(data, "expect")):
         key, where = f"expect[{n}]", f"expect[{n}]."
@@ -276,6 +276,9 @@ def _expectations(r: _Reader, data, event_ids) -> tuple[Expectation, ...]:
             for k in ("within", "hold"):
                 if k in row:
                     r.fail(f"{where}{k}", f"only for 'eventually', not for '{kind}'")
+        start = r.number(row, "from", where, lo=0.0, default=0.0)
+        if after is None and start >= duration:
+            r.fail(f"{where}from", f"{start!r} s is not before the end of the run ({duration!r} s)")
         within = r.number(row, "within", where, lo=0.0) if "within" in row else None
         span = r.number(row, "for", where, lo=0.0, lo_open=True) if "for" in row else None
         if within is not None and span is not None and within > span:
@@ -289,7 +292,7 @@ def _expectations(r: _Reader, data, event_ids) -> tuple[Expectation, ...]:
             kind=kind,
             condition=r.condition(row, kind, where),
             after=after,
-            start=r.number(row, "from", where, lo=0.0, default=0.0),
+            start=start,
             within=within,
             span=span,
             hold=hold,

@@ -1,7 +1,6 @@
 """Expectations watched sample by sample, each ending in a verdict with the time and the
 values that decided it. No trace is kept: a run of any length costs the same memory."""
 
-import math
 from dataclasses import dataclass, field
 
 from epc_hil.scenarios.format import Expectation
@@ -25,14 +24,15 @@ class Monitor:
     """Watches one expectation; ``feed`` every sample, ``finish`` at the end of the run.
 
     The window opens ``start`` seconds after the anchor event fired (or after 0) and lasts
-    ``span`` seconds or to the end of the run. ``always`` fails at the first sample where the
+    ``span`` seconds or to ``end``, the end of the scenario; a run stopped before the window
+    closed (the plant left its domain, say) fails it. ``always`` fails at the first sample where the
     condition is false, ``never`` at the first where it is true; ``eventually`` passes at the
     first sample, no later than ``within`` after the window opens, where it is true (and with
     ``hold`` fails if it turns false again before the window closes).
     """
 
-    def __init__(self, exp: Expectation):
-        self.exp = exp
+    def __init__(self, exp: Expectation, end: float):
+        self.exp, self.end = exp, end
         self.readers = {n: resolve(n) for n in exp.condition.names}
         self.verdict: Verdict | None = None  # set once decided
         self.samples = 0
@@ -51,7 +51,7 @@ class Monitor:
         if self.exp.after is not None and anchor is None:
             return None
         opens = (anchor or 0.0) + self.exp.start
-        return opens, opens + self.exp.span if self.exp.span is not None else math.inf
+        return opens, opens + self.exp.span if self.exp.span is not None else self.end
 
     def feed(self, sample: Sample, anchor: float | None) -> None:
         window = self._window(anchor)
@@ -106,7 +106,7 @@ class Monitor:
         elif self.exp.kind == "eventually" and self.became_true is None:
             t, values = self.last
             self._decide(False, t, values, f"never true before the run ended ({t_end:.4f} s)")
-        elif closes != math.inf and t_end < closes - _EPS:
+        elif t_end < closes - _EPS:
             self._decide(False, t_end, None, f"the run ended ({t_end:.4f} s) before the window closed ({closes:.4f} s)")
         elif self.exp.kind == "eventually":
             t, values = self.became_true
