@@ -15,6 +15,7 @@ from epc_hil.errors import EpcHilError
 from epc_hil.plant import model
 from epc_hil.plant import params as P
 from epc_hil.plant.params import Params
+from epc_hil.plant.profile import check_inputs
 from epc_hil.plant.state import I, N_SIGNALS, N_STATES, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
@@ -104,6 +105,7 @@ class ReferenceStepper(Stepper):
         d = np.asarray(d, dtype=float)
         if (self._solver is None or not np.array_equal(u, self._u) or not np.array_equal(d, self._d)
                 or not np.array_equal(self.p, self._p)):
+            check_inputs(u, d, f"advance at t = {self.t:.6f} s")
             self._start(self.t, self.x, u, d)
         t_target = self.t + dt
         while True:
