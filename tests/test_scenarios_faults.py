@@ -98,6 +98,8 @@ def test_supply_pressure_step_and_loss_of_supply():
 
 def test_chamber_leak_opens_an_orifice_of_the_given_diameter():
     ctx, _ = act("pneumatic.chamber_leak", diameter=0.001)
+    assert ctx.p[P.A_LEAK] == pytest.approx(0.6 * math.pi * 0.001**2 / 4)
+    ctx, _ = act("pneumatic.chamber_leak", diameter=0.001, discharge=1.0)
     assert ctx.p[P.A_LEAK] == pytest.approx(math.pi * 0.001**2 / 4)
 
 

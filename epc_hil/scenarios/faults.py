@@ -210,12 +210,13 @@ class DisturbanceRamp(Fault):
 
 
 class ChamberLeak(Fault):
-    """A leak from the chamber to ambient through an orifice of the given diameter."""
+    """A leak from the chamber to ambient through an orifice of the given diameter; the plant
+    takes an effective area, the geometric one times the discharge coefficient."""
 
     group = "pneumatic"
 
-    def __init__(self, diameter: float):
-        self.area = math.pi * diameter**2 / 4.0
+    def __init__(self, diameter: float, discharge: float):
+        self.area = discharge * math.pi * diameter**2 / 4.0
 
     def model(self, ctx, t):
         ctx.p[P.A_LEAK] += self.area
@@ -434,7 +435,10 @@ _kind("pneumatic.supply_pressure", f"supply pressure step or ramp (IC2: {D_DOMAI
       {"to": Param("number", "Pa", "supply pressure (absolute; ambient = loss of supply)", lo=0.0, lo_open=True), "ramp": RAMP},
       lambda to, ramp: DisturbanceRamp("pneumatic", P_SUP, to, ramp))
 _kind("pneumatic.chamber_leak", "leak from the chamber to ambient",
-      {"diameter": Param("number", "m", "orifice diameter", lo=0.0, hi=0.02, lo_open=True)}, ChamberLeak)
+      {"diameter": Param("number", "m", "orifice diameter", lo=0.0, hi=0.02, lo_open=True),
+       # The valves' flow coefficient of Table 7: the same kind of sharp-edged orifice.
+       "discharge": Param("number", "-", "discharge coefficient", 0.6, lo=0.0, hi=1.0, lo_open=True)},
+      ChamberLeak)
 _kind("pneumatic.blocked_exhaust", "exhaust port blocked",
       {"valve": Param("choice", doc="se, be or both", default="both", choices=("se", "be", "both"))}, BlockedExhaust)
 
