@@ -100,7 +100,6 @@ class ScenarioRun:
         self.stepper, self.codec = stepper, codec
         stepper.reset(initial_state(self.scenario.start, stepper.p), 0.0)
         d[:] = self.scenario.start.d
-        self.d_base = d.copy()
         self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(), messages=codec.sent_messages,
                                 message_of=codec.message_of)
         check_faults(self.scenario, self.ctx)
@@ -116,7 +115,8 @@ class ScenarioRun:
             self._fire(event, t)
         self.due.clear()
         ctx = self.ctx
-        np.copyto(ctx.d, self.d_base)
+        ctx.d = d
+        np.copyto(d, self.scenario.start.d)
         np.copyto(ctx.p, ctx.p_base)
         ctx.tx.clear()
         for a in self.active:
