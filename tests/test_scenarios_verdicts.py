@@ -127,6 +127,7 @@ def test_junit_report_has_a_case_per_expectation_and_the_failures():
     cases = suite.findall("testcase")
     assert [c.get("name") for c in cases] == ["stays", "vents", "run"]
     assert cases[0].find("failure") is None
+    assert cases[0].find("system-out").text.startswith("PASS  stays: held from")
     assert "still false" in cases[1].find("failure").get("message")
     assert "sensor.short_to_ground" in suite.find("system-out").text
     ET.fromstring(ET.tostring(root))  # well-formed

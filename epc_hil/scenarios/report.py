@@ -76,11 +76,13 @@ def to_junit(outcomes: list[Outcome]) -> ET.ElementTree:
                               tests=str(len(o.verdicts) + bool(o.error)), failures=str(failures),
                               errors=str(int(bool(o.error))), time=f"{o.t_end:.6f}")
         for v in o.verdicts:
-            case = ET.SubElement(suite, "testcase", classname=f"scenarios.{o.scenario.name}", name=v.name,
-                                 time="" if v.t is None else f"{v.t:.6f}")
+            # No time attribute: JUnit's is the cost of a test, not the simulated instant that
+            # decided it, which the verdict line gives.
+            case = ET.SubElement(suite, "testcase", classname=f"scenarios.{o.scenario.name}", name=v.name)
             if not v.passed:
                 failure = ET.SubElement(case, "failure", message=v.detail, type=v.kind)
                 failure.text = f"{v.kind} {v.condition}\n{_values(v.values)}"
+            ET.SubElement(case, "system-out").text = verdict_line(v)
         if o.error:
             case = ET.SubElement(suite, "testcase", classname=f"scenarios.{o.scenario.name}", name="run")
             ET.SubElement(case, "error", message=o.error)
