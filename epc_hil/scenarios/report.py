@@ -74,7 +74,7 @@ def to_junit(outcomes: list[Outcome]) -> ET.ElementTree:
         failures = sum(not v.passed for v in o.verdicts)
         suite = ET.SubElement(root, "testsuite", name=o.scenario.name, file=str(o.scenario.path),
                               tests=str(len(o.verdicts) + bool(o.error)), failures=str(failures),
-                              errors=str(int(bool(o.error))), time=f"{o.t_end:.6f}")
+                              errors=str(int(bool(o.error))))
         for v in o.verdicts:
             # No time attribute: JUnit's is the cost of a test, not the simulated instant that
             # decided it, which the verdict line gives.
