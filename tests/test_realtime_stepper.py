@@ -131,3 +131,12 @@ def test_assigning_the_state_sets_resting_valves_moving_again():
     s.x = x
     run(s, OFF, 0.1)
     assert s.x[2] < 0.0  # its spring has put it back on the seat
+
+
+def test_subnormal_states_are_flushed_to_zero():
+    s = stepper()
+    x = s.x.copy()
+    x[1] = x[4] = 1e-310  # armature velocities decayed below the normal floats
+    s.x = x
+    s.advance(OFF, D_NOMINAL.copy(), 1e-3)
+    assert s.x[1] == 0.0 and s.x[4] == 0.0

@@ -2,7 +2,7 @@
 
 Every figure comes from a run of random valve commands of the kind an ECU sends: each
 valve holds a duty (off half of the time, else 20-100 %) for an exponentially distributed
-time (mean ``HOLD_MEAN``), so valves open, close, bounce off their stops and rest on them.
+time (mean ``HOLD_MEAN``), so valves open, close, land on their stops and rest on them.
 Speed is measured on the calling thread; ``cpu`` figures count only this process's time on
 its core, ``wall`` figures what a clock on the wall sees on a shared machine.
 """
