@@ -135,6 +135,7 @@ def test_assigning_the_state_sets_resting_valves_moving_again():
 
 def test_subnormal_states_are_flushed_to_zero():
     s = stepper()
+    run(s, OFF, 0.1)  # closed valves settled on their seats
     x = s.x.copy()
     x[1] = x[4] = 1e-310  # armature velocities decayed below the normal floats
     s.x = x
