@@ -14,7 +14,8 @@ from epc_hil.plant.state import (
 
 # Signals that are not states go after the states in a CSV (the outputs are states already).
 _EXTRA = tuple(j for j, name in enumerate(SIGNAL_NAMES) if name not in STATE_NAMES)
-_FROM_STATE = tuple((j, STATE_NAMES.index(name)) for j, name in enumerate(SIGNAL_NAMES) if name in STATE_NAMES)
+_FROM_STATE = tuple((j, STATE_NAMES.index(name))
+                    for j, name in enumerate(SIGNAL_NAMES) if name in STATE_NAMES)
 HEADER = (("t [s]",) + tuple(f"{n} [{u}]" for n, u in zip(STATE_NAMES, STATE_UNITS))
           + tuple(f"{SIGNAL_NAMES[j]} [{SIGNAL_UNITS[j]}]" for j in _EXTRA))
 

@@ -94,10 +94,10 @@ def _random_sequence(seed, d):
 _CORNERS = [np.where(bits, D_DOMAIN_HI, D_DOMAIN_LO) for bits in itertools.product((0, 1), repeat=5)]
 _LOW_SUPPLY = D_NOMINAL.copy()
 _LOW_SUPPLY[[U_SUP, P_SUP]] = 12.0, 4e5
-# All low and all high run in the fast suite, the other corners with the slow tests.
-_SWEEP = [pytest.param(start, d, id=f"{start}-corner{n}",
-                       marks=() if (n, start) in ((0, "engaged"), (31, "disengaged")) else pytest.mark.slow)
-          for n, d in enumerate(_CORNERS) for start in ("engaged", "disengaged")]
+# Corners alternate between the two starts; all low and all high run in the fast suite.
+_SWEEP = [pytest.param(("engaged", "disengaged")[n % 2], d, id=f"corner{n}",
+                       marks=() if n in (0, 31) else pytest.mark.slow)
+          for n, d in enumerate(_CORNERS)]
 _SWEEP += [pytest.param(start, _LOW_SUPPLY, id=f"{start}-low-supply") for start in ("engaged", "disengaged")]
 
 

@@ -45,7 +45,8 @@ def add_subparser(subparsers) -> None:
                         help="output interval, s (default 1e-4)")
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="reference")
     parser.add_argument("--params", metavar="FILE", help="TOML file overriding entries of model/table7.toml")
-    parser.add_argument("--load-curve", metavar="FILE", help="load characteristic CSV (x_pst [mm],F_load [N])")
+    parser.add_argument("--load-curve", metavar="FILE",
+                        help="load characteristic CSV (x_pst [mm],F_load [N])")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override one parameter (SI units, as in model/table7.toml)")
     parser.add_argument("--out", metavar="FILE", help="CSV trace ({case} is replaced by the case name)")

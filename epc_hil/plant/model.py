@@ -13,7 +13,8 @@ import numpy as np
 from epc_hil.errors import PlantDomainError
 from epc_hil.plant import params as P
 from epc_hil.plant.state import (
-    I, M_CH, N_STATES, OUTPUT_STATES, P_AMB, P_CH, P_SUP, STATE_NAMES, T_AMB, T_SUP, U_SUP, V, V_PST, X, X_PST,
+    I, M_CH, N_STATES, OUTPUT_STATES, P_AMB, P_CH, P_SUP, STATE_NAMES, T_AMB, T_SUP, U_SUP,
+    V, V_PST, X, X_PST,
 )
 
 N_VALVES = 4  # sl, bl feed the chamber; se, be vent it

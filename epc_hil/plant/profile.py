@@ -34,7 +34,8 @@ class Profile:
 
     def __post_init__(self):
         t, u, d = (np.array(a, dtype=float) for a in (self.t, self.u, self.d))
-        if t.ndim != 1 or len(t) == 0 or u.shape != (len(t), N_INPUTS) or d.shape != (len(t), len(DIST_NAMES)):
+        if (t.ndim != 1 or len(t) == 0 or u.shape != (len(t), N_INPUTS)
+                or d.shape != (len(t), len(DIST_NAMES))):
             raise ConfigError("profile: t, u and d must describe the same segments")
         for j in range(len(t)):
             if not math.isfinite(t[j]) or (j and t[j] <= t[j - 1]):

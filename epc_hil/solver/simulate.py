@@ -20,7 +20,9 @@ import numpy as np
 
 from epc_hil.errors import ConfigError
 from epc_hil.plant.profile import Profile
-from epc_hil.plant.state import D_NOMINAL, DIST_NAMES, DIST_UNITS, INPUT_NAMES, N_INPUTS, N_SIGNALS, N_STATES
+from epc_hil.plant.state import (
+    D_NOMINAL, DIST_NAMES, DIST_UNITS, INPUT_NAMES, N_INPUTS, N_SIGNALS, N_STATES,
+)
 from epc_hil.solver.base import Stepper
 from epc_hil.trace import Trace
 
