@@ -3,7 +3,7 @@
 Each period, at its boundary t_k: drain the bus → newest valid command → scenario → signals of
 the state at t_k → sensor faults → frames due at t_k → bus faults → bus, then advance the
 plant to t_k+1. A command received during period k is drained at t_k+1 and drives the plant
-over period k+1, so the frames sent at t_k+2, the end of period k+1, show its effect (the
+over period k+1, so the frames due at t_k+2, the end of period k+1, show its effect (the
 terminal voltages, which follow the duty at once, already at t_k+1). See docs/runtime.md.
 """
 
