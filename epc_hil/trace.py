@@ -30,6 +30,9 @@ class Trace:
     x: np.ndarray  # (n, 16) states, STATE_NAMES order
     s: np.ndarray  # (n, N_SIGNALS) signals, SIGNAL_NAMES order
 
+    state_names, state_units = STATE_NAMES, STATE_UNITS
+    signal_names, signal_units = SIGNAL_NAMES, SIGNAL_UNITS
+
     def __post_init__(self):
         n = len(self.t)
         if self.x.shape != (n, N_STATES) or self.s.shape != (n, N_SIGNALS):

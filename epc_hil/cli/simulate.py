@@ -42,7 +42,7 @@ def add_subparser(subparsers) -> None:
                         help="initial state for --profile (default: the file's, else engaged)")
     parser.add_argument("--t-end", type=float, metavar="S", help="end time for --profile, s")
     parser.add_argument("--dt-out", type=float, default=1e-4, metavar="S",
-                        help="output interval, s (default 1e-4)")
+                        help="output interval, s (default 1e-4; also the resolution of the delays)")
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="reference")
     parser.add_argument("--params", metavar="FILE", help="TOML file overriding entries of model/table7.toml")
     parser.add_argument("--load-curve", metavar="FILE",
