@@ -32,9 +32,11 @@ _COLOURS = {"disengage-sl": "red", "disengage-bl": "green", "disengage-both": "b
 
 
 def add_subparser(subparsers) -> None:
+    cases = "\n".join(f"  {c.name:16s} {c.description}, {c.t_end:g} s" for c in CASES.values())
     parser = subparsers.add_parser(
         "simulate", help="simulate the paper's test cases or an input profile",
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+        description=__doc__, epilog=f"cases:\n{cases}",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("cases", nargs="*", metavar="CASE",
                         help=f"case name(s): {', '.join(CASES)}, or 'all'")
     parser.add_argument("--profile", metavar="FILE", help="input profile (.csv or .toml) instead of a case")
