@@ -7,20 +7,18 @@ fixed-step loop allocates nothing. Vectors follow ``epc_hil.plant.state``; ``p``
 
 import math
 
-import numba
 import numpy as np
 
 from epc_hil.errors import PlantDomainError
+from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant import params as P
+from epc_hil.plant import state
 from epc_hil.plant.state import (
     I, M_CH, N_STATES, OUTPUT_STATES, P_AMB, P_CH, P_SUP, STATE_NAMES, T_AMB, T_SUP, U_SUP,
     V, V_PST, X, X_PST,
 )
 
 N_VALVES = 4  # sl, bl feed the chamber; se, be vent it
-
-jit = numba.njit(cache=True)
-
 
 @jit
 def u_term(md, i, U_sup, r_DS, U_BR, mode):
@@ -265,3 +263,6 @@ def check_domain(x: np.ndarray, t: float, p: np.ndarray) -> None:
         raise PlantDomainError("p_ch", float(x[P_CH]), t, "chamber pressure must stay positive")
     T_ch = float(chamber_temperature(x[M_CH], x[P_CH], x[X_PST], p))
     raise PlantDomainError("T_ch", T_ch, t, f"outside [{p[P.T_CH_MIN]:g}, {p[P.T_CH_MAX]:g}] K")
+
+
+key_caches_on(globals(), P, state)

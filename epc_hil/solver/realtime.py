@@ -20,13 +20,11 @@ plant falls into blocks that each get the treatment their stiffness asks for
 Subnormal floats are flushed to zero after every period: they slow arithmetic several-fold.
 """
 
-import hashlib
 import math
-from pathlib import Path
 
-import numba
 import numpy as np
 
+from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant import model
 from epc_hil.plant import params as P
 from epc_hil.plant import state
@@ -35,7 +33,6 @@ from epc_hil.plant.profile import check_inputs
 from epc_hil.plant.state import I, M_CH, N_SIGNALS, N_STATES, P_AMB, P_CH, U_SUP, V, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
-jit = numba.njit(cache=True)
 
 N_VALVES = 4
 VALVE_STEP = 125e-6  # s, default; the valves' trapezoidal rule goes unstable near 250 us
@@ -360,21 +357,7 @@ def _advance(w, u, d):
     return model.domain_violation(x, p)
 
 
-def _key_caches_on_the_plant() -> None:
-    """Key the cache of every compiled function here on the plant's source as well.
-
-    numba keys a cached function on its own file only, but the kernel compiles the plant's
-    pieces and index constants into itself: without this, an edit of the plant would leave
-    the old model running from the cache.
-    """
-    plant = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in (model, P, state))).hexdigest()
-    for f in list(globals().values()):
-        if isinstance(f, numba.core.registry.CPUDispatcher) and f.py_func.__module__ == __name__:
-            index = f._cache._cache_file
-            index._source_stamp = (index._source_stamp, plant)
-
-
-_key_caches_on_the_plant()
+key_caches_on(globals(), model, P, state)
 
 
 class RealTimeStepper(Stepper):

@@ -7,13 +7,14 @@ crossing, so no step straddles a discontinuity; a current that the avalanche cla
 zero is held there (Table 2, released) until the valve is driven again.
 """
 
-import numba
 import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 
 from epc_hil.errors import EpcHilError
+from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant import model
 from epc_hil.plant import params as P
+from epc_hil.plant import state
 from epc_hil.plant.params import Params
 from epc_hil.plant.profile import check_inputs
 from epc_hil.plant.state import I, N_SIGNALS, N_STATES, V_PST, X, X_PST
@@ -33,7 +34,7 @@ class IntegratorError(EpcHilError):
     """The reference integrator could not continue (the message names the time and cause)."""
 
 
-@numba.njit(cache=True)
+@jit
 def event_values(x, p, g):
     """Functions whose zero crossings mark a jump in the right-hand side, into ``g``."""
     for k in range(4):
@@ -47,7 +48,7 @@ def event_values(x, p, g):
     g[15] = x[V_PST] + p[P.V_STICK]
 
 
-@numba.njit(cache=True)
+@jit
 def jacobian(x, u, d, p, load_x, load_F, J):
     """Finite-difference Jacobian of ``model.rhs`` into ``J`` (only Newton's iteration uses it).
 
@@ -71,6 +72,9 @@ def jacobian(x, u, d, p, load_x, load_F, J):
 
 def _sides(g: np.ndarray) -> np.ndarray:
     return np.where(g >= 0.0, 1.0, -1.0)
+
+
+key_caches_on(globals(), model, P, state)
 
 
 class ReferenceStepper(Stepper):
