@@ -3,16 +3,7 @@ import random
 import pytest
 
 from epc_hil.codec.e2e import COUNTER_OK, COUNTER_REPEATED, COUNTER_SKIPPED, Protection, crc8_j1850
-
-
-def bitwise_crc8_j1850(data: bytes) -> int:
-    """CRC-8/SAE-J1850 one bit at a time, straight from its definition."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
+from j1850 import crc8_j1850 as bitwise_crc8_j1850
 
 
 def test_crc8_j1850_check_value_of_123456789_is_0x4b():

@@ -9,6 +9,7 @@ from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.plant.state import N_SIGNALS, SIGNAL_NAMES
+from j1850 import crc8_j1850
 
 FOREIGN_DBC = """VERSION ""
 NS_ :
@@ -56,15 +57,6 @@ p_ch = { message = "ACT_FB", signal = "ChamberPressure", unit = "kPa", scale = 1
 x_pst = { message = "ACT_FB", signal = "StrokePos", unit = "mm", scale = 1e3, offset = -10.0 }
 T_ch = { message = "ACT_FB", signal = "Temp", unit = "degC", offset = -273.15 }
 """
-
-
-def crc8_j1850(data: bytes) -> int:
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 @pytest.fixture

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from j1850 import crc8_j1850
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "epc.dbc"
@@ -24,16 +25,6 @@ VALVE_CMD_DATA_ID = 0xFF10
 CHAMBER_ID = 0x0CFF208C  # priority 3, PGN 0xFF20, source address 0x8C (the actuator)
 CHAMBER_DATA_ID = 0xFF20
 DUTY_PER_BIT = 0.025  # % per bit of MD_SL .. MD_BE
-
-
-def crc8_j1850(data: bytes) -> int:
-    """CRC-8 SAE J1850: polynomial 0x1D, initial value 0xFF, final XOR 0xFF, bitwise."""
-    crc = 0xFF
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ 0xFF
 
 
 def valve_command(counter: int, sl=0.0, bl=0.0, se=0.0, be=0.0) -> str:

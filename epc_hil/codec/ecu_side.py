@@ -7,12 +7,12 @@ import can
 import numpy as np
 
 from epc_hil.codec.database import Matrix, load
-from epc_hil.codec.frames import Receiver, Transmitter, TxSettings
+from epc_hil.codec.frames import Node, Receiver, Transmitter
 from epc_hil.errors import EpcHilError
 from epc_hil.plant.state import INPUT_NAMES, N_SIGNALS, SIGNAL_NAMES
 
 
-class EcuCodec:
+class EcuCodec(Node):
     """Encodes valve commands with counter and CRC; checks and decodes sensor and status frames."""
 
     def __init__(self, matrix: Matrix | None = None):
@@ -30,19 +30,6 @@ class EcuCodec:
                         for name, box in self.transmitter.outboxes.items()}
         self._run_states = m.choices.get("run_state", {})
         self._requests = {v: k for k, v in m.choices.get("request", {}).items()}
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Received frames by outcome (``epc_hil.codec.frames.OUTCOMES``)."""
-        return self.receiver.counts
-
-    @property
-    def protection_errors(self) -> int:
-        return self.receiver.protection_errors
-
-    @property
-    def tx_settings(self) -> dict[str, TxSettings]:
-        return self.transmitter.settings
 
     def receive(self, msg: can.Message, t: float) -> bool:
         """Take one frame from the bus; True if it updated values. Never raises."""

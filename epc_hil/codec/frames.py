@@ -254,3 +254,24 @@ class Transmitter:
 def _unsendable(box: Outbox, values, t: float) -> EpcHilError:
     name, value, signal = next((b.name, v, b.field.name) for b, v in zip(box.bindings, values) if v != v)
     return EpcHilError(f"cannot send {name} = {value} in {box.message.name}.{signal} at t = {t:.6f} s")
+
+
+class Node:
+    """One end of the bus: a receiver of the frames it listens to, a transmitter of its own."""
+
+    receiver: Receiver
+    transmitter: Transmitter
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Received frames by outcome (``OUTCOMES``)."""
+        return self.receiver.counts
+
+    @property
+    def protection_errors(self) -> int:
+        return self.receiver.protection_errors
+
+    @property
+    def tx_settings(self) -> dict[str, TxSettings]:
+        """Bus-fault hooks by message name, for every message this side sends."""
+        return self.transmitter.settings

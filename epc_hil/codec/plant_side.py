@@ -11,7 +11,7 @@ import can
 import numpy as np
 
 from epc_hil.codec.database import Matrix, load
-from epc_hil.codec.frames import Receiver, Transmitter, TxSettings
+from epc_hil.codec.frames import Node, Receiver, Transmitter
 from epc_hil.errors import EpcHilError
 from epc_hil.plant.state import INPUT_NAMES, N_INPUTS, SIGNAL_NAMES
 
@@ -25,7 +25,7 @@ class ControlRequest:
     t: float
 
 
-class PlantCodec:
+class PlantCodec(Node):
     """Receives commands and control requests, sends the sensor and status frames when due."""
 
     def __init__(self, matrix: Matrix | None = None, *, command_timeout: float | None = None,
@@ -56,20 +56,6 @@ class PlantCodec:
         self.timeouts = 0
         self.requests: deque[ControlRequest] = deque(maxlen=_MAX_REQUESTS)
         self.requests_dropped = 0
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Received frames by outcome (``epc_hil.codec.frames.OUTCOMES``)."""
-        return self.receiver.counts
-
-    @property
-    def protection_errors(self) -> int:
-        return self.receiver.protection_errors
-
-    @property
-    def tx_settings(self) -> dict[str, TxSettings]:
-        """Bus-fault hooks by message name, for every message this side sends."""
-        return self.transmitter.settings
 
     @property
     def sent_messages(self) -> frozenset[str]:
