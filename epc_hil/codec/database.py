@@ -15,9 +15,9 @@ import cantools
 from epc_hil.codec.e2e import Protection
 from epc_hil.codec.layout import Field
 from epc_hil.errors import ConfigError
+from epc_hil.paths import DBC_DIR
 from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
 
-DBC_DIR = Path(__file__).resolve().parents[2] / "dbc"
 DEFAULT_DBC = DBC_DIR / "epc.dbc"
 DEFAULT_MAPPING = DBC_DIR / "epc_mapping.toml"
 DEFAULT_COMMAND_TIMEOUT = 0.050  # s

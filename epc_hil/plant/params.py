@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError
+from epc_hil.paths import MODEL_DIR
 from epc_hil.plant.state import VALVES
 
-MODEL_DIR = Path(__file__).resolve().parents[2] / "model"
 DEFAULT_TABLE = MODEL_DIR / "table7.toml"
 DEFAULT_LOAD_CURVE = MODEL_DIR / "load_curve.csv"
 

@@ -4,6 +4,7 @@ from pathlib import Path
 
 from epc_hil.codec.database import Matrix
 from epc_hil.errors import ConfigError
+from epc_hil.paths import SCENARIOS_DIR as EXAMPLES
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL
 from epc_hil.runtime.build import make_stepper
@@ -14,8 +15,6 @@ from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
 from epc_hil.scenarios.offline import run_offline
 from epc_hil.scenarios.report import Outcome, summary_lines, write_json, write_junit
-
-EXAMPLES = Path(__file__).resolve().parents[2] / "scenarios"
 
 
 def scenario_files(paths) -> list[Path]:
