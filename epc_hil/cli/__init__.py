@@ -7,6 +7,7 @@ gathers them, so adding a command touches one new file.
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -37,6 +38,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args) or 0
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # The reader went away (`epc-hil ... | head`); keep the interpreter's final flush quiet.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except EpcHilError as exc:
         print(f"epc-hil {args.command}: error: {exc}", file=sys.stderr)
         return 1
