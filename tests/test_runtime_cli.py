@@ -12,6 +12,20 @@ import can
 import pytest
 
 from epc_hil.cli import main
+from epc_hil.codec import EcuCodec
+
+
+def assert_ends_saying_stopped(frames):
+    """The log's sent frames end in the status frames once more, sealed in step with the cyclic
+    ones and saying ``Stopped``, after ``Running`` all along."""
+    ecu, states, names = EcuCodec(), [], []
+    for msg in (m for m in frames if not m.is_rx):
+        assert ecu.receive(msg, 0.0), ecu.receiver.last_outcome
+        names.append(ecu.receiver.last_message)
+        if names[-1] == "EPC_Status":
+            states.append(ecu.status["run_state"])
+    assert names[-2:] == ["EPC_Status", "EPC_Diag"]
+    assert states[-1] == "Stopped" and set(states[:-1]) == {"Running"}
 
 
 @pytest.fixture
@@ -55,6 +69,7 @@ def test_a_virtual_clock_run_logs_frames_traces_the_plant_and_prints_the_summary
     frames = list(can.LogReader(log))
     sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", out.split("frames out")[1].split("\n")[0]))
     assert len(frames) == sent > 50
+    assert_ends_saying_stopped(frames)
     rows = list(csv.reader(open(trace)))
     assert rows[0][0] == "t [s]" and len(rows) - 1 == 20
 
@@ -95,6 +110,7 @@ def test_a_stop_signal_closes_a_complete_readable_log_and_prints_the_summary(tmp
     frames = list(can.LogReader(log))
     assert len(frames) == sent > 10
     assert all(not m.is_rx for m in frames)
+    assert_ends_saying_stopped(frames)
 
 
 def test_the_bus_may_come_from_python_cans_config_file(no_can_config, tmp_path, capsys):

@@ -233,6 +233,53 @@ def test_two_runs_on_the_virtual_clock_give_the_same_frames_byte_for_byte(tmp_pa
     assert (tmp_path / "a.blf").read_bytes() == (tmp_path / "b.blf").read_bytes()
 
 
+def run_states(frames):
+    """The run state of every status frame an ECU accepts, in order, and that ECU."""
+    ecu, states = EcuCodec(MATRIX), []
+    for msg in frames:
+        if ecu.receive(msg, 0.0) and ecu.receiver.last_message == "EPC_Status":
+            states.append(ecu.status["run_state"])
+    return states, ecu
+
+
+def test_a_run_that_ends_says_stopped_in_sealed_status_frames_sent_and_logged_last(request, tmp_path):
+    b = Bench(request.node.name, log=tmp_path / "run.blf")
+    try:
+        summary = b.emulator.run(0.25)
+        on_bus = []
+        while (msg := b.bus.recv(timeout=0)) is not None:
+            on_bus.append(msg)
+    finally:
+        b.close()
+    names = [b.emulator.codec.message_of(m) for m in on_bus]
+    assert names[-2:] == ["EPC_Status", "EPC_Diag"]
+    states, ecu = run_states(on_bus)
+    assert states == ["Running"] * (len(states) - 1) + ["Stopped"] and len(states) == 4
+    assert ecu.protection_errors == 0  # counter and CRC in step with the cyclic frames before them
+    assert ecu.status["sim_time"] == pytest.approx(0.25, abs=1e-3)
+    logged = list(can.LogReader(tmp_path / "run.blf"))
+    assert [(m.arbitration_id, bytes(m.data)) for m in logged] == [(m.arbitration_id, bytes(m.data)) for m in on_bus]
+    assert not logged[-1].is_rx and len(logged) == sum(summary["frames_out"].values())
+    assert summary["frames_out"]["EPC_Status"] == 4
+
+
+@pytest.mark.parametrize("how, counted", [("closed", "dropped_while_down"), ("gone", "send_errors")])
+def test_saying_stopped_on_a_bus_that_is_down_counts_the_frames_and_does_not_raise(request, how, counted):
+    b = Bench(request.node.name)
+    try:
+        b.run(0.05, duties())
+        sent = sum(b.emulator.frames_out.values())
+        if how == "closed":
+            b.emulator.link.close()  # the link knows: lost and not yet reopened
+        else:
+            b.emulator.link.bus.shutdown()  # the link does not know yet: the send itself fails
+        b.emulator.close()
+        assert b.emulator.link.counts[counted] == 2 and not b.emulator.link.up
+        assert sum(b.emulator.frames_out.values()) == sent
+    finally:
+        b.close()
+
+
 class HotSupplyShortedValve(SupplyDip):
     """Supply air at 3000 K through a big load valve whose power stage is shorted."""
 

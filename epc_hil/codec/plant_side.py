@@ -132,6 +132,18 @@ class PlantCodec(Node):
                 frames.append(frame)
         return frames
 
+    def status_frames(self, t: float, status: dict | None = None) -> list[can.Message]:
+        """Every status frame now, whatever the schedule, sealed like the cyclic ones: a run's
+        last word goes out when the run ends, not when the next slot would have come."""
+        merged = self._status(t, status or {})
+        frames = []
+        for name, (sources, carries_status) in self._sources.items():
+            if carries_status:
+                frame = self.transmitter.encode(self.transmitter.outboxes[name], [merged[s] for s in sources], t)
+                if frame is not None:
+                    frames.append(frame)
+        return frames
+
     def _status(self, t: float, status: dict) -> dict:
         """The runtime's status over the codec's own figures and zeros for anything not given."""
         merged = {"sim_time": t, "cmd_timed_out": self._timed_out, "cmd_timeouts": self.timeouts,

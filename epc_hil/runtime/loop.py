@@ -22,7 +22,7 @@ from epc_hil.runtime.summary import Histogram
 from epc_hil.solver.base import Stepper
 
 # Run states by the names of the status frame's value table.
-RUNNING, PAUSED = "Running", "Paused"
+RUNNING, PAUSED, STOPPED = "Running", "Paused", "Stopped"
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 
 
@@ -56,6 +56,7 @@ class Emulator:
         self.u = np.zeros(N_INPUTS)
         self.signals: np.ndarray | None = None
         self._stop_reason: str | None = None
+        self._closed = False
         self._wall0 = time.perf_counter()
         self._rtf, self._rtf_mark = 1.0, (0.0, self._t0)
 
@@ -82,10 +83,7 @@ class Emulator:
         frames = self.codec.frames_due(t_bus, signals, self.status())
         if self.scenario is not None:
             frames = self.scenario.transmit(t, frames)
-        for msg in frames:
-            if self.link.send(t_bus, msg):
-                self._log(msg, is_rx=False)
-                self.frames_out[self.codec.message_of(msg) or f"0x{msg.arbitration_id:X}"] += 1
+        self._send(t_bus, frames)
         if self.trace is not None:
             self.trace.sample(t, self.stepper.x, self.u, self.d)
         if not self.paused:
@@ -108,6 +106,12 @@ class Emulator:
                 self._t_reset = t
             elif req.request == "TriggerEvent" and self.scenario is not None:
                 self.scenario.trigger(t, req.event_id)
+
+    def _send(self, t_bus: float, frames) -> None:
+        for msg in frames:
+            if self.link.send(t_bus, msg):
+                self._log(msg, is_rx=False)
+                self.frames_out[self.codec.message_of(msg) or f"0x{msg.arbitration_id:X}"] += 1
 
     def _log(self, msg, is_rx: bool) -> None:
         if self.frame_log is not None:
@@ -154,10 +158,26 @@ class Emulator:
         self._stop_reason = reason
 
     def close(self) -> None:
-        for sink in (self.frame_log, self.trace):
-            if sink is not None:
-                sink.close()
-        self.link.close()
+        """Say ``Stopped`` on the bus, then close the logs and the bus; once only."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._say_stopped()
+        finally:
+            for sink in (self.frame_log, self.trace):
+                if sink is not None:
+                    sink.close()
+            self.link.close()
+
+    def _say_stopped(self) -> None:
+        """The status frames once more, off their schedule, so that the ECU hears the emulator
+        stop rather than guessing it from a silence. A bus that is down drops and counts them
+        like any other frame."""
+        # The scenario's bus faults end with the run: the last word must reach the ECU intact.
+        self.codec.apply_tx({})
+        t_bus = self.clock.now()
+        self._send(t_bus, self.codec.status_frames(t_bus, {**self.status(), "run_state": STOPPED}))
 
     # -- what it reports ----------------------------------------------------------------------
 
