@@ -298,7 +298,10 @@ def test_a_plant_leaving_its_domain_stops_the_run_with_the_diagnosis_and_closed_
             b.emulator.run(1.0)
         assert b.emulator.summary()["stopped_by"].startswith("PlantDomainError: plant left its physical domain")
         assert b.t < 0.5
-        assert len(list(can.LogReader(tmp_path / "run.blf"))) == sum(b.emulator.frames_out.values()) > 5
+        logged = list(can.LogReader(tmp_path / "run.blf"))
+        assert len(logged) == sum(b.emulator.frames_out.values()) > 5
+        states, _ = run_states(logged)
+        assert states[-1] == "Fault"  # the ECU hears that the emulator died of its plant, not of a stop
     finally:
         b.close()
 

@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from epc_hil.errors import PlantDomainError
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
@@ -22,7 +23,7 @@ from epc_hil.runtime.summary import Histogram
 from epc_hil.solver.base import Stepper
 
 # Run states by the names of the status frame's value table.
-RUNNING, PAUSED, STOPPED = "Running", "Paused", "Stopped"
+RUNNING, PAUSED, STOPPED, FAULT = "Running", "Paused", "Stopped", "Fault"
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 
 
@@ -56,6 +57,7 @@ class Emulator:
         self.u = np.zeros(N_INPUTS)
         self.signals: np.ndarray | None = None
         self._stop_reason: str | None = None
+        self._final_state = STOPPED  # FAULT when the plant left its physical domain
         self._closed = False
         self._wall0 = time.perf_counter()
         self._rtf, self._rtf_mark = 1.0, (0.0, self._t0)
@@ -140,6 +142,8 @@ class Emulator:
                     next_status += status_every
         except BaseException as exc:
             self._stop_reason = self._stop_reason or f"{type(exc).__name__}: {exc}"
+            if isinstance(exc, PlantDomainError):
+                self._final_state = FAULT
             raise
         finally:
             self.close()
@@ -177,7 +181,7 @@ class Emulator:
         # The scenario's bus faults end with the run: the last word must reach the ECU intact.
         self.codec.apply_tx({})
         t_bus = self.clock.now()
-        self._send(t_bus, self.codec.status_frames(t_bus, {**self.status(), "run_state": STOPPED}))
+        self._send(t_bus, self.codec.status_frames(t_bus, {**self.status(), "run_state": self._final_state}))
 
     # -- what it reports ----------------------------------------------------------------------
 
