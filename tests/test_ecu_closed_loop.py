@@ -114,6 +114,17 @@ def test_gear_shift_opens_the_clutch_fully_without_overshoot_and_ends_closed_and
     assert not shift_run.u[end].any() and shift_run.ecu.phase == "engaged"
 
 
+def test_gear_shift_slow_engage_switches_the_big_exhaust_valve_on_a_few_times_only(shift_run):
+    p = ShiftParams()
+    (shift,) = shift_run.ecu.shifts
+    slow = shift_run.between(shift.started["engage-slow"], shift.started["vent"])
+    big, small = (shift_run.u[slow, k] > 0 for k in (BE, SE))
+    assert np.count_nonzero(big[1:] & ~big[:-1]) + big[0] <= 4  # a single threshold: 8
+    assert np.count_nonzero(small[1:] & ~small[:-1]) <= 1  # no stop-and-go along the ramp
+    ramp = p.x_kiss * (1 - np.clip((shift_run.t[slow] - shift.started["engage-slow"]) / p.t_slow, 0, 1))
+    assert np.abs(shift_run.x_pst[slow] - ramp).max() <= 1.5 * MM  # still on the ramp, lagging it
+
+
 @pytest.mark.parametrize("name, fault", [
     ("pressure-sensor-fails", "implausible-pressure"),
     ("chamber-frames-lost", "sensor-timeout"),

@@ -34,6 +34,27 @@ def test_small_valve_for_fine_moves_big_as_well_for_fast_ones():
     assert list(tracker.valves_for(0.0, 10 * MM, 16 * MM)) == [False, False, True, True]
 
 
+def test_big_valve_has_hysteresis_so_a_lagging_piston_does_not_chatter_it():
+    tracker = PositionController(ControlParams(band_big=1 * MM, band_big_off=0.3 * MM))
+    assert not tracker.valves_for(0.0, 10 * MM, 10.8 * MM)[BE]  # 0.8 mm: the small valve alone
+    assert tracker.valves_for(0.0, 10 * MM, 11.2 * MM)[BE]  # beyond 1 mm: the big one as well
+    assert tracker.valves_for(0.0, 10 * MM, 10.5 * MM)[BE]  # stays open down to 0.3 mm
+    assert list(tracker.valves_for(0.0, 10 * MM, 10.25 * MM)) == [False, False, True, False]
+    assert not tracker.valves_for(0.0, 10 * MM, 10.8 * MM)[BE]  # closed: 1 mm again to reopen
+    tracker.valves_for(0.0, 10 * MM, 11.2 * MM)
+    assert list(tracker.valves_for(0.0, 10 * MM, 9.5 * MM)) == [True, False, False, False]  # reversal
+
+
+def test_a_piston_behind_a_moving_set_point_keeps_its_small_valve_open_inside_the_band():
+    tracker = PositionController(ControlParams(band_stop=0.2 * MM, band_start=0.5 * MM))
+    for k in range(5):  # the set-point moves in at 12 mm/s, the piston 0.1 mm behind it
+        x_set = 6 * MM - 0.012 * k * 0.005
+        open_ = tracker.valves_for(k * 0.005, x_set, x_set + 0.1 * MM)
+    assert list(open_) == [False, False, True, False]
+    assert not tracker.valves_for(0.025, x_set - 0.06 * MM, x_set - 0.1 * MM).any()  # ahead of it: wait
+    assert not tracker.valves_for(0.030, x_set, x_set + 0.1 * MM).any()  # stopped set-point: the band
+
+
 def test_dead_band_has_hysteresis_so_a_held_piston_does_not_chatter():
     p = ControlParams(band_stop=0.25 * MM, band_start=0.6 * MM)
     tracker = PositionController(p)

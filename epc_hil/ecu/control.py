@@ -3,8 +3,10 @@
 The valves are switching valves: a duty cycle either pulls the armature in or it does not, so
 the controller chooses which valves are open, never a flow in between. It opens the load valves
 to move the piston out (more chamber pressure against the disc spring) and the exhaust valves to
-let it back; the small ones for fine moves, the big ones as well for fast moves; and all closed
-inside a dead band, where the piston's friction holds it. A piston at rest moves only once the
+let it back; the small ones for fine moves, the big ones as well for fast moves (with hysteresis,
+so that a set-point moving faster than the small valve alone does not chatter the big one); and
+all closed inside a dead band, where the piston's friction holds it, unless the piston is behind
+a set-point that moves on. A piston at rest moves only once the
 pressure has crossed the friction band (Table 6), which a small valve alone takes long to do
 after a reversal; so when the piston stays still with a valve open, the big one helps it break
 away. An open valve gets the full duty to pull in, then a lower hold duty (peak and hold)
@@ -28,6 +30,7 @@ class ControlParams:
     band_stop: float = 0.2e-3  # m: inside it, a moving piston gets all valves closed
     band_start: float = 0.5e-3  # m: outside it, a held piston starts moving again
     band_big: float = 1.0e-3  # m: beyond it, the big valve of the direction opens as well
+    band_big_off: float = 0.3e-3  # m: an open big valve closes only inside it
     t_lead: float = 0.015  # s: the error is taken at the position predicted this far ahead
     v_still: float = 2e-3  # m/s: slower than this, the piston counts as standing still
     t_breakaway: float = 0.05  # s: standing still this long with a valve open brings the big one in
@@ -39,6 +42,8 @@ class ControlParams:
     def __post_init__(self):
         if not 0 < self.band_stop <= self.band_start < self.band_big:
             raise ValueError("need 0 < band_stop <= band_start < band_big")
+        if not 0 <= self.band_big_off <= self.band_big:
+            raise ValueError("need 0 <= band_big_off <= band_big")
         if not (0 < self.md_hold <= self.md_peak <= 1):
             raise ValueError("need 0 < md_hold <= md_peak <= 1")
         if self.t_lead < 0 or self.tau_v <= 0 or self.t_peak < 0 or self.t_breakaway < 0:
@@ -54,6 +59,9 @@ class PositionController:
         self._t_prev = 0.0
         self.v_est = 0.0
         self._moving = False
+        self._big = 0  # direction (+1 out, -1 in) whose big valve is open for the error, or 0
+        self._set_prev: tuple[float, float] | None = None  # (t, x_set) of the previous call
+        self.v_set = 0.0  # how fast the set-point moves
         self._still_since: float | None = None  # a valve is open but the piston does not move
         self._opened_at = np.full(len(VALVES), np.nan)  # when each open valve was opened
 
@@ -68,19 +76,35 @@ class PositionController:
     def valves_for(self, t: float, x_set: float, x_pst: float) -> np.ndarray:
         """Which valves to open at ``t`` (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
         p = self.params
+        if self._set_prev is not None and t > self._set_prev[0]:
+            self.v_set = (x_set - self._set_prev[1]) / (t - self._set_prev[0])
+        self._set_prev = (t, x_set)
         error = x_set - (x_pst + self.v_est * p.t_lead)
         band = p.band_stop if self._moving else p.band_start
+        if abs(self.v_set) >= p.v_still and self.v_set * error > 0:
+            # Behind a set-point that moves on away from it: stopping inside the band would
+            # only have it fall behind again, so the piston would advance in stops and starts
+            # and the small valve would switch as often as the big one.
+            band = 0.0
         open_ = np.zeros(len(VALVES), dtype=bool)
         self._moving = abs(error) > band
         if not self._moving or abs(self.v_est) >= p.v_still:
             self._still_since = None
         elif self._still_since is None:
             self._still_since = t
+        # The big valve has its own hysteresis: where the set-point moves faster than the small
+        # valve alone can follow (the engage ramp), a single threshold would open and close it
+        # each time the lag crosses band_big, in bursts of a few periods. Kept open until the
+        # piston has nearly caught up, it switches a few times per ramp, each a longer stretch.
+        # A reversal starts from band_big again: the latch belongs to one direction.
+        direction = 1 if error > 0 else -1
+        big_band = p.band_big_off if self._big == direction else p.band_big
+        self._big = direction if self._moving and abs(error) > big_band else 0
         if self._moving:
             small, big = (SL, BL) if error > 0 else (SE, BE)  # IC1: one direction only
             breakaway = self._still_since is not None and t - self._still_since >= p.t_breakaway
             open_[small] = True
-            open_[big] = abs(error) > p.band_big or breakaway
+            open_[big] = self._big != 0 or breakaway
         return open_
 
     def duties(self, t: float, open_: np.ndarray, U_sup: float = U_NOMINAL) -> np.ndarray:
@@ -97,5 +121,7 @@ class PositionController:
         """Close every valve and forget the motion state; returns the all-zero duties."""
         self._opened_at[:] = np.nan
         self._moving = False
+        self._big = 0
+        self._set_prev, self.v_set = None, 0.0
         self._still_since = None
         return np.zeros(len(VALVES))

@@ -38,7 +38,8 @@ class Record:
         return np.array([row[COLUMNS.index(name)] for row in self._rows])
 
     def plot(self, path: str | Path, title: str = "") -> Path:
-        """Pressure, position, duties and currents over time, phases marked; a PNG at ``path``."""
+        """Sensed pressure and position, set-point, duties and currents over time, phases marked;
+        a PNG at ``path``."""
         import matplotlib
 
         matplotlib.use("Agg")  # files only: no display needed
@@ -47,10 +48,11 @@ class Record:
         t = self.column("t")
         fig, axes = plt.subplots(4, 1, sharex=True, figsize=(11, 9), constrained_layout=True)
         axes[0].plot(t, self.column("p_ch") / 1e5, color="tab:blue")
-        axes[0].set_ylabel("p_ch [bar]")
-        axes[1].plot(t, self.column("x_pst") * 1e3, color="tab:green", label="x_pst")
+        # What the ECU was told, after any sensor fault: a shorted sensor plots 0 bar, not the chamber.
+        axes[0].set_ylabel("p_ch as sensed [bar]")
+        axes[1].plot(t, self.column("x_pst") * 1e3, color="tab:green", label="x_pst as sensed")
         axes[1].plot(t, self.column("x_set") * 1e3, "k--", lw=0.8, label="set-point")
-        axes[1].set_ylabel("x_pst [mm]")
+        axes[1].set_ylabel("x_pst as sensed [mm]")
         axes[1].legend(loc="upper right")
         for name in INPUT_NAMES:
             axes[2].step(t, self.column(name) * 100, where="post", label=name)
