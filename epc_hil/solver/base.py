@@ -8,6 +8,10 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
+from epc_hil.plant import model
+from epc_hil.plant.params import Params
+from epc_hil.plant.state import N_SIGNALS
+
 
 class Stepper(ABC):
     """Advances the plant state with inputs and disturbances held constant over each call.
@@ -20,11 +24,14 @@ class Stepper(ABC):
         The state, in ``epc_hil.plant.state.STATE_NAMES`` order. Read it; do not write it.
     p : ndarray
         The live parameter vector. Faults write into it between calls; the next call uses it.
+    params : Params
+        The parameter set the stepper was made with (its load curve among them).
     """
 
     t: float
     x: np.ndarray
     p: np.ndarray
+    params: Params
 
     @abstractmethod
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
@@ -33,9 +40,12 @@ class Stepper(ABC):
         Raises ``epc_hil.errors.PlantDomainError`` if the state leaves its physical domain.
         """
 
-    @abstractmethod
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         """The signal vector (``SIGNAL_NAMES`` order) at the current state."""
+        out = np.empty(N_SIGNALS)
+        model.signals(self.x, np.asarray(u, float), np.asarray(d, float), self.p,
+                      self.params.load_x, self.params.load_F, out)
+        return out
 
     @abstractmethod
     def reset(self, x0: np.ndarray, t0: float = 0.0) -> None:

@@ -30,7 +30,7 @@ from epc_hil.plant import params as P
 from epc_hil.plant import state
 from epc_hil.plant.params import Params
 from epc_hil.plant.profile import check_inputs
-from epc_hil.plant.state import I, M_CH, N_SIGNALS, N_STATES, P_AMB, P_CH, U_SUP, V, V_PST, X, X_PST
+from epc_hil.plant.state import I, M_CH, N_STATES, P_AMB, P_CH, U_SUP, V, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
 
@@ -424,12 +424,6 @@ class RealTimeStepper(Stepper):
         self.t += dt
         if code != model.DOMAIN_OK:
             model.check_domain(self._x, self.t, self._p)
-
-    def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-        out = np.empty(N_SIGNALS)
-        model.signals(self._x, np.asarray(u, float), np.asarray(d, float), self._p,
-                      self.params.load_x, self.params.load_F, out)
-        return out
 
     def _set_period(self, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):

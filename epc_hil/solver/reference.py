@@ -17,7 +17,7 @@ from epc_hil.plant import params as P
 from epc_hil.plant import state
 from epc_hil.plant.params import Params
 from epc_hil.plant.profile import check_inputs
-from epc_hil.plant.state import I, N_SIGNALS, N_STATES, V_PST, X, X_PST
+from epc_hil.plant.state import I, N_STATES, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
 METHODS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
@@ -97,12 +97,6 @@ class ReferenceStepper(Stepper):
         self.t = float(t0)
         self._solver = None
         model.check_domain(self.x, self.t, self.p)
-
-    def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-        out = np.empty(N_SIGNALS)
-        model.signals(self.x, np.asarray(u, float), np.asarray(d, float), self.p,
-                      self.params.load_x, self.params.load_F, out)
-        return out
 
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         u = np.asarray(u, dtype=float)
