@@ -7,6 +7,7 @@ from contextlib import contextmanager
 
 import can.cli
 
+from epc_hil.cli._live import LiveViews, add_live_arguments
 from epc_hil.runtime.build import build_emulator, bus_opener
 from epc_hil.runtime.clock import use_fifo_scheduling
 from epc_hil.runtime.summary import format_summary
@@ -49,6 +50,7 @@ def add_subparser(subparsers) -> None:
                         help="rows per simulated second in --trace (default: %(default)s)")
     parser.add_argument("--status-every", type=seconds, default=0.5, metavar="T",
                         help="wall time between live status lines (default: 0.5s)")
+    add_live_arguments(parser)
     parser.set_defaults(func=_run)
 
 
@@ -88,16 +90,17 @@ def _run(args) -> int:
     duration = args.duration
     if scenario is not None and duration == float("inf"):
         duration = scenario.scenario.duration
+    views = LiveViews(args)
     emulator = build_emulator(
         bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=args.params, scenario=scenario,
         initial=args.initial, solver=args.solver, period=args.period, clock=args.clock,
         log=args.log, trace=args.trace, trace_rate=args.trace_rate)
     if scenario is not None and emulator.frame_log is not None:
         _mark_events(scenario, emulator)
-    print(describe(emulator, args), file=sys.stderr)
+    print("\n".join([describe(emulator, args), *views.lines]), file=sys.stderr)
     live = _LiveStatus(sys.stderr)
     try:
-        with _stopped_by_signals(emulator):
+        with _stopped_by_signals(emulator), views.attached(emulator):
             emulator.run(duration, on_status=live, status_every=args.status_every)
     finally:
         live.end()

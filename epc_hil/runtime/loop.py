@@ -56,6 +56,10 @@ class Emulator:
         self.lateness, self.execution = Histogram(), Histogram()
         self.u = np.zeros(N_INPUTS)
         self.signals: np.ndarray | None = None
+        self.last_timing = (0.0, 0.0)  # the last period's lateness and execution time, s
+        # Called with the emulator after each period's timed part (live views, streams): their
+        # time is outside the execution figure, and they must not block.
+        self.observers: list[Callable[["Emulator"], None]] = []
         self._stop_reason: str | None = None
         self._final_state = STOPPED  # FAULT when the plant left its physical domain
         self._closed = False
@@ -90,10 +94,14 @@ class Emulator:
             self.trace.sample(t, self.stepper.x, self.u, self.d)
         if not self.paused:
             self.stepper.advance(self.u, self.d, self.period)
-        self.execution.add(time.perf_counter() - started)
+        execution = time.perf_counter() - started
+        self.execution.add(execution)
         self.lateness.add(lateness)
         self.clock.done()
         self.cycles += 1
+        self.last_timing = (lateness, execution)
+        for observe in self.observers:
+            observe(self)
 
     def _obey(self, t: float) -> None:
         """The test host's control frame: run, pause, reset (a power cycle), scenario event."""
