@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError
+from epc_hil.files import Output, read_text
 from epc_hil.plant.state import (
     N_SIGNALS, N_STATES, OUTPUT_NAMES, SIGNAL_NAMES, SIGNAL_UNITS, STATE_NAMES, STATE_UNITS, VALVES,
 )
@@ -36,7 +37,7 @@ class Trace:
     def __post_init__(self):
         n = len(self.t)
         if self.x.shape != (n, N_STATES) or self.s.shape != (n, N_SIGNALS):
-            raise ValueError("trace: t, x and s must have the same number of rows")
+            raise ConfigError("trace: t, x and s must have the same number of rows")
 
     def column(self, name: str) -> np.ndarray:
         """A state or signal by name."""
@@ -49,21 +50,24 @@ class Trace:
         """The outputs of eq. (54), (n, 6)."""
         return self.s[:, : len(OUTPUT_NAMES)]
 
-    def write_csv(self, path) -> None:
-        with open(path, "w", newline="") as f:
-            writer = csv.writer(f)
-            writer.writerow(HEADER)
-            rows = np.column_stack([self.t, self.x, self.s[:, list(_EXTRA)]])
-            writer.writerows([repr(float(v)) for v in row] for row in rows)
+    def write_csv(self, path, option: str = "--out") -> None:
+        """Write the CSV through ``epc_hil.files.Output``: all of it, or an earlier file kept."""
+        out = Output(path, option)
+        try:
+            with open(out.temp, "w", newline="") as f:
+                writer = csv.writer(f)
+                writer.writerow(HEADER)
+                rows = np.column_stack([self.t, self.x, self.s[:, list(_EXTRA)]])
+                writer.writerows([repr(float(v)) for v in row] for row in rows)
+        except OSError as exc:
+            out.discard()
+            raise out.fail(exc) from None
+        out.commit()
 
     @classmethod
     def read_csv(cls, path) -> "Trace":
         path = Path(path)
-        try:
-            with open(path, newline="") as f:
-                rows = list(csv.reader(f))
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read trace: {exc.strerror}") from exc
+        rows = list(csv.reader(read_text(path, "trace").splitlines()))
         if not rows or tuple(c.strip() for c in rows[0]) != HEADER:
             raise ConfigError(f"{path}: not a trace: the header must be {','.join(HEADER)}")
         try:
@@ -102,7 +106,7 @@ def error_measure(ref: Trace, test: Trace) -> ErrorMeasure:
     """
     t = ref.t
     if len(t) < 2 or test.t[0] > t[0] or test.t[-1] < t[-1]:
-        raise ValueError("error measure: the test trace must cover the reference's time span")
+        raise ConfigError("error measure: the test trace must cover the reference's time span")
     span = t[-1] - t[0]
     e = {}
     for j, name in enumerate(OUTPUT_NAMES):

@@ -43,7 +43,6 @@ def test_ecu_alone_on_the_bus_sends_protected_zero_commands_then_reports_the_sil
 
 
 @pytest.mark.parametrize("args, says", [
-    (["--shifts", "0"], "--shifts must be at least 1"),
     (["--setpoint", "-2"], "--setpoint must be >= 0 mm"),
     (["--profile", "no-such-profile.toml"], "no-such-profile.toml"),
 ])

@@ -44,4 +44,6 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except EpcHilError as exc:
         print(f"epc-hil {args.command}: error: {exc}", file=sys.stderr)
+        for note in getattr(exc, "__notes__", ()):  # a second failure on the way out
+            print(f"epc-hil {args.command}: error: {note}", file=sys.stderr)
         return 1

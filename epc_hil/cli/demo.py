@@ -13,7 +13,7 @@ from pathlib import Path
 
 import can
 
-from epc_hil.cli.run import seconds
+from epc_hil.cli import _options
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.plant_side import PlantCodec
@@ -49,14 +49,14 @@ def add_subparser(subparsers) -> None:
         "virtual bus, in real time: gear shifts, then a fault scenario with its verdicts; "
         "prints what happens as it happens, a summary, and writes a plot. No hardware, no root.",
     )
-    parser.add_argument("--shifts", type=int, default=3, metavar="N", help="gear shifts (default: 3)")
+    parser.add_argument("--shifts", type=_options.shift_count, default=3, metavar="N", help="gear shifts (default: 3)")
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.toml",
                         help="fault scenario with an [ecu] program (default: %(default)s)")
-    parser.add_argument("--period", type=seconds, default=1e-3, metavar="T",
-                        help="emulator period (default: 1ms)")
+    parser.add_argument("--period", type=_options.period, default=1e-3, metavar="T",
+                        help="emulator period, 0.5-10 ms (default: 1ms)")
     parser.add_argument("--plot", type=Path, default=Path("out/demo.png"), metavar="FILE.png",
                         help="where the plot goes (default: %(default)s)")
-    parser.add_argument("--every", type=seconds, default=0.25, metavar="T",
+    parser.add_argument("--every", type=_options.seconds, default=0.25, metavar="T",
                         help="time between live lines (default: 0.25s)")
     parser.set_defaults(func=_demo)
 
@@ -129,8 +129,6 @@ def _demo(args) -> int:
     # Two real-time loops share one interpreter: hand the GIL over well within a period, not
     # after Python's default 5 ms, or each loop would make the other late by that much.
     sys.setswitchinterval(GIL_SWITCH)
-    if args.shifts < 1:
-        raise ConfigError(f"--shifts must be at least 1, not {args.shifts}")
     matrix = load()
     scenario = load_scenario(args.scenario)
     if scenario.ecu is None:

@@ -7,7 +7,7 @@ import can
 import numpy as np
 import can.cli
 
-from epc_hil.cli.run import seconds
+from epc_hil.cli._options import finite, period, run_length, seconds, shift_count
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.ecu.controller import ClutchEcu, EcuParams
@@ -31,12 +31,12 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
     parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
     what = parser.add_mutually_exclusive_group(required=True)
-    what.add_argument("--setpoint", type=float, metavar="MM", help="hold the piston at MM mm")
-    what.add_argument("--shifts", type=int, metavar="N", help="run N gear-shift cycles")
+    what.add_argument("--setpoint", type=finite, metavar="MM", help="hold the piston at MM mm")
+    what.add_argument("--shifts", type=shift_count, metavar="N", help="run N gear-shift cycles (at most 100000)")
     what.add_argument("--profile", metavar="FILE.toml", help="set-points and shifts from a file")
-    parser.add_argument("--period", type=seconds, metavar="T",
-                        help="control period (default: the command frame's cycle time)")
-    parser.add_argument("--duration", type=seconds, default=float("inf"), metavar="T",
+    parser.add_argument("--period", type=period, metavar="T",
+                        help="control period, 0.5-10 ms (default: the command frame's cycle time)")
+    parser.add_argument("--duration", type=run_length, default=float("inf"), metavar="T",
                         help="stop after T (default: when stopped, or --until-done)")
     parser.add_argument("--until-done", action="store_true",
                         help="stop once the last step has run and the last shift is engaged, "
@@ -53,8 +53,6 @@ def _program(args) -> tuple[list[Step], ShiftParams]:
     if args.profile:
         return load_profile(args.profile)
     if args.shifts is not None:
-        if args.shifts < 1:
-            raise ConfigError(f"--shifts must be at least 1, not {args.shifts}")
         return shifts(args.shifts), ShiftParams()
     if args.setpoint < 0:
         raise ConfigError(f"--setpoint must be >= 0 mm, not {args.setpoint}")

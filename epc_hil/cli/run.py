@@ -1,6 +1,5 @@
 """``epc-hil run``: the emulator on a CAN bus, until stopped or for a given duration."""
 
-import argparse
 import signal
 import sys
 from contextlib import contextmanager
@@ -8,6 +7,9 @@ from contextlib import contextmanager
 import can.cli
 
 from epc_hil.cli._live import LiveViews, add_live_arguments
+from epc_hil.cli._options import add_plant_arguments, period, plant_params, rate, run_length, seconds
+from epc_hil.errors import ConfigError, SimulationError
+from epc_hil.files import check_outputs
 from epc_hil.runtime.build import build_emulator, bus_opener
 from epc_hil.runtime.clock import use_fifo_scheduling
 from epc_hil.runtime.summary import format_summary
@@ -27,7 +29,7 @@ def add_subparser(subparsers) -> None:
     can.cli.add_bus_arguments(parser)
     parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
     parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
-    parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
+    add_plant_arguments(parser, "plant parameter TOML overriding entries of model/table7.toml")
     parser.add_argument("--scenario", help="fault scenario TOML to run")
     parser.add_argument("--json", metavar="FILE", help="with --scenario: write the verdicts as JSON")
     parser.add_argument("--junit", metavar="FILE", help="with --scenario: write the verdicts as JUnit XML")
@@ -35,9 +37,9 @@ def add_subparser(subparsers) -> None:
                         help="named initial plant state (default: engaged, the chamber exhausted)")
     parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
                         help="plant stepper (default: %(default)s)")
-    parser.add_argument("--period", type=seconds, default=1e-3, metavar="T",
-                        help="loop period, e.g. 1ms, 500us, 0.002 (s) (default: 1ms)")
-    parser.add_argument("--duration", type=seconds, default=float("inf"), metavar="T",
+    parser.add_argument("--period", type=period, default=1e-3, metavar="T",
+                        help="loop period, 0.5-10 ms, e.g. 1ms, 500us, 0.002 (s) (default: 1ms)")
+    parser.add_argument("--duration", type=run_length, default=float("inf"), metavar="T",
                         help="simulated time to run, e.g. 30s (default: until stopped)")
     parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                         help="pace on the wall clock, or run simulated time as fast as possible")
@@ -46,7 +48,7 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--log", metavar="FILE",
                         help="log every frame; the suffix picks the format (.blf, .asc, .log)")
     parser.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant")
-    parser.add_argument("--trace-rate", type=_positive, default=100.0, metavar="HZ",
+    parser.add_argument("--trace-rate", type=rate, default=100.0, metavar="HZ",
                         help="rows per simulated second in --trace (default: %(default)s)")
     parser.add_argument("--status-every", type=seconds, default=0.5, metavar="T",
                         help="wall time between live status lines (default: 0.5s)")
@@ -54,60 +56,52 @@ def add_subparser(subparsers) -> None:
     parser.set_defaults(func=_run)
 
 
-_UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0}
-
-
-def seconds(text: str) -> float:
-    """A duration with an optional unit suffix (us, ms, s); a bare number is in seconds."""
-    number, scale = text.strip(), 1.0
-    for suffix in ("us", "ms", "s"):
-        if number.endswith(suffix):
-            number, scale = number[: -len(suffix)], _UNITS[suffix]
-            break
-    try:
-        value = float(number) * scale
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 1ms, 500us, 2.5s)")
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be a positive number: {text!r}")
-    return value
-
-
 def _run(args) -> int:
+    _check_files(args)
     if args.rt_priority is not None:
         use_fifo_scheduling(args.rt_priority)
     scenario = _scenario(args.scenario)
     duration = args.duration
     if scenario is not None and duration == float("inf"):
-        duration = scenario.scenario.duration
+        # Whole periods, enough to reach the end of the file's last window.
+        duration = scenario.scenario.periods * args.period
     views = LiveViews(args)
     emulator = build_emulator(
-        bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=args.params, scenario=scenario,
+        bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=plant_params(args), scenario=scenario,
         initial=args.initial, solver=args.solver, period=args.period, clock=args.clock,
         log=args.log, trace=args.trace, trace_rate=args.trace_rate)
     if scenario is not None and emulator.frame_log is not None:
         _mark_events(scenario, emulator)
     print("\n".join([describe(emulator, args), *views.lines]), file=sys.stderr)
     live = _LiveStatus(sys.stderr)
+    error = None
     try:
         with _stopped_by_signals(emulator), views.attached(emulator):
             emulator.run(duration, on_status=live, status_every=args.status_every)
+    except SimulationError as exc:
+        if scenario is None:
+            raise
+        error = exc  # the verdicts are decided at this time and written; the error is said last
     finally:
         live.end()
         print(format_summary(emulator.summary()))
     if scenario is None:
         return 0
-    return 0 if finish_run(scenario, emulator.stepper.t, args.json, args.junit).passed else 1
+    outcome = finish_run(scenario, emulator.stepper.t, args.json, args.junit, error=error)
+    if error is not None:
+        raise error
+    return 0 if outcome.passed else 1
+
+
+def _check_files(args) -> None:
+    """Refuse report options without a scenario, and outputs naming an input or each other."""
+    if args.scenario is None:
+        for option in ("json", "junit"):
+            if getattr(args, option):
+                raise ConfigError(f"--{option} writes a scenario's verdicts: give --scenario FILE")
+    check_outputs({"--dbc": args.dbc, "--mapping": args.mapping, "--params": args.params,
+                   "--load-curve": args.load_curve, "--scenario": args.scenario},
+                  {"--log": args.log, "--trace": args.trace, "--json": args.json, "--junit": args.junit})
 
 
 def _scenario(path):
@@ -167,13 +161,17 @@ class _LiveStatus:
             self.stream.write("\n")
 
 
+# The signals that end a run cleanly: Ctrl-C, kill, and a terminal or ssh session lost.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
 @contextmanager
 def _stopped_by_signals(emulator):
-    """SIGINT and SIGTERM end the run after the current period, so the logs close cleanly."""
+    """SIGINT, SIGTERM and SIGHUP end the run after the current period, so the logs close cleanly."""
     def stop(signum, _frame):
         emulator.stop(signal.Signals(signum).name)
 
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, stop) for s in STOP_SIGNALS}
     try:
         yield
     finally:

@@ -2,8 +2,8 @@
 
 import sys
 
-from epc_hil.plant.params import load_params
-from epc_hil.runtime.log import PlantTrace
+from epc_hil.cli._options import add_plant_arguments, plant_params, rate
+from epc_hil.files import check_outputs
 from epc_hil.scenarios.faults import FAULTS, GROUPS, REQUIRED
 from epc_hil.scenarios.format import load_scenario
 from epc_hil.codec.database import load
@@ -36,7 +36,7 @@ def add_subparser(subparsers) -> None:
     running.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
                          help="plant stepper (default: %(default)s)")
     running.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant (one scenario)")
-    running.add_argument("--trace-rate", type=float, default=1000.0, metavar="HZ",
+    running.add_argument("--trace-rate", type=rate, default=1000.0, metavar="HZ",
                          help="rows per simulated second in --trace (default: %(default)g)")
     running.set_defaults(func=_run)
 
@@ -48,7 +48,7 @@ def add_report_arguments(parser) -> None:
 
 
 def _plant_and_bus(parser) -> None:
-    parser.add_argument("--params", help="plant parameter TOML overriding model/table7.toml")
+    add_plant_arguments(parser, "plant parameter TOML overriding entries of model/table7.toml")
     parser.add_argument("--dbc", help="CAN matrix the bus faults name messages of (default: dbc/epc.dbc)")
     parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
 
@@ -70,7 +70,7 @@ def _list(args) -> int:
 
 
 def _check(args) -> int:
-    p, messages = load_params(overrides=args.params).p, sent_messages(load(args.dbc, args.mapping))
+    p, messages = plant_params(args).p, sent_messages(load(args.dbc, args.mapping))
     for path in args.paths:
         s = check(path, p, messages)
         ecu = "against the reference ECU" if s.ecu else f"{len(s.commands)} scripted command steps"
@@ -81,8 +81,11 @@ def _check(args) -> int:
 
 
 def _run(args) -> int:
-    params = load_params(overrides=args.params)
-    trace = PlantTrace(args.trace, 1.0 / args.trace_rate) if args.trace else None
+    params = plant_params(args)
+    check_outputs({"--dbc": args.dbc, "--mapping": args.mapping, "--params": args.params,
+                   "--load-curve": args.load_curve, **{"FILE": p for p in args.paths}},
+                  {"--json": args.json, "--junit": args.junit, "--trace": args.trace})
+    trace = (args.trace, 1.0 / args.trace_rate, "--trace") if args.trace else None
     outcomes = run_files(args.paths, lambda: offline_stepper(params, args.solver), load(args.dbc, args.mapping),
                          args.json, args.junit, trace)
     failed = [o.scenario.name for o in outcomes if not o.passed]

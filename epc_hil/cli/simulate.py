@@ -6,8 +6,10 @@ Several cases go into one figure, overlaid as in the paper's Figs. 4 and 5
 
 import argparse
 
+from epc_hil.cli._options import add_plant_arguments, plant_params, seconds
 from epc_hil.cli.scenarios import add_report_arguments
 from epc_hil.errors import ConfigError
+from epc_hil.files import Output, check_outputs
 from epc_hil.plant.cases import CASES, INITIAL_STATES
 
 
@@ -42,15 +44,11 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--profile", metavar="FILE", help="input profile (.csv or .toml) instead of a case")
     parser.add_argument("--initial", choices=sorted(INITIAL_STATES),
                         help="initial state for --profile (default: the file's, else engaged)")
-    parser.add_argument("--t-end", type=float, metavar="S", help="end time for --profile, s")
-    parser.add_argument("--dt-out", type=float, default=1e-4, metavar="S",
+    parser.add_argument("--t-end", type=seconds, metavar="S", help="end time for --profile, s")
+    parser.add_argument("--dt-out", type=seconds, default=1e-4, metavar="S",
                         help="output interval, s (default 1e-4; also the resolution of the delays)")
     parser.add_argument("--solver", choices=sorted(SOLVERS), default="reference")
-    parser.add_argument("--params", metavar="FILE", help="TOML file overriding entries of model/table7.toml")
-    parser.add_argument("--load-curve", metavar="FILE",
-                        help="load characteristic CSV (x_pst [mm],F_load [N])")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override one parameter (SI units, as in model/table7.toml)")
+    add_plant_arguments(parser)
     parser.add_argument("--out", metavar="FILE", help="CSV trace ({case} is replaced by the case name)")
     parser.add_argument("--plot", metavar="FILE.png", help="figure laid out as the paper's Figs. 4, 5, 8")
     parser.add_argument("--scenario", metavar="FILE",
@@ -61,17 +59,26 @@ def add_subparser(subparsers) -> None:
 
 
 def _run(args) -> int:
-    from epc_hil.plant.params import load_params
     from epc_hil.solver.simulate import simulate
     from epc_hil.trace import valve_delays
 
-    params = load_params(overrides=args.params, load_curve=args.load_curve)
-    params = params.replace(**_settings(args.set))
+    if not args.scenario:
+        for option in ("json", "junit"):
+            if getattr(args, option):
+                raise ConfigError(f"--{option} writes a scenario's verdicts: give --scenario FILE")
+    if args.plot:
+        _matplotlib()
+    params = plant_params(args)
+    inputs = {"--params": args.params, "--load-curve": args.load_curve, "--profile": args.profile,
+              "--scenario": args.scenario}
     if args.scenario:
+        check_outputs(inputs, {"--out": args.out, "--json": args.json, "--junit": args.junit})
         return _scenario(args, params)
     runs = _runs(args)
     if args.out and len(runs) > 1 and "{case}" not in args.out:
         raise ConfigError("--out: several cases need '{case}' in the file name")
+    outs = {f"--out ({name})": args.out.replace("{case}", name) for name, *_ in runs} if args.out else {}
+    check_outputs(inputs, {**outs, "--plot": args.plot})
     results = []
     for name, profile, x0, t_end in runs:
         trace = simulate(SOLVERS[args.solver](params, x0), profile, t_end, args.dt_out)
@@ -85,12 +92,11 @@ def _run(args) -> int:
 
 
 def _scenario(args, params) -> int:
-    from epc_hil.runtime.log import PlantTrace
     from epc_hil.scenarios.runner import run_files
 
     if args.cases or args.profile:
         raise ConfigError("give case names, --profile or --scenario, not several")
-    trace = PlantTrace(args.out, args.dt_out) if args.out else None
+    trace = (args.out, args.dt_out, "--out") if args.out else None
     outcomes = run_files([args.scenario], lambda: SOLVERS[args.solver](params, INITIAL_STATES["engaged"]),
                          json_path=args.json, junit_path=args.junit, trace=trace)
     return 0 if all(o.passed for o in outcomes) else 1
@@ -100,19 +106,6 @@ def _strokes(params):
     from epc_hil.plant import params as P
 
     return ([params.p[P.valve_index(k, field)] for k in range(4)] for field in (P.X_LIM1, P.X_LIM2))
-
-
-def _settings(pairs) -> dict:
-    out = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        try:
-            out[key.strip()] = float(value)
-        except ValueError:
-            raise ConfigError(f"--set {pair!r}: expected KEY=NUMBER") from None
-        if not sep:
-            raise ConfigError(f"--set {pair!r}: expected KEY=NUMBER")
-    return out
 
 
 def _runs(args):
@@ -148,13 +141,19 @@ def _summary(name, trace, delays) -> str:
             f"final x_pst {x_end * 1e3:.2f} mm at {trace.t[-1]:.3f} s")
 
 
-def _plot(results, path) -> None:
+def _matplotlib():
     try:
         import matplotlib
     except ImportError:
         raise ConfigError("--plot needs matplotlib (pip install 'epc-hil[plot]')") from None
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _plot(results, path) -> None:
+    plt = _matplotlib()
 
     from epc_hil.plant.state import VALVES
 
@@ -181,5 +180,12 @@ def _plot(results, path) -> None:
     axes[0, 0].set_title("valves (solid: small, dashed: big)")
     axes[0, 1].set_title("chamber and piston")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    out = Output(path, "--plot")
+    try:
+        fig.savefig(out.temp, dpi=120)
+    except OSError as exc:
+        out.discard()
+        raise out.fail(exc) from None
+    finally:
+        plt.close(fig)
+    out.commit()

@@ -18,7 +18,7 @@ from epc_hil.errors import ConfigError
 def frame_bits(length: int, extended: bool) -> int:
     """Worst-case bits of one classical CAN data frame of ``length`` bytes."""
     if not 0 <= length <= 8:
-        raise ValueError(f"a classical CAN frame carries 0..8 bytes, not {length}")
+        raise ConfigError(f"a classical CAN frame carries 0..8 bytes, not {length}")
     g = 54 if extended else 34
     return 8 * length + g + 13 + (g + 8 * length - 1) // 4
 

@@ -6,7 +6,6 @@ the small frozen objects below; any mismatch is a ConfigError naming file, messa
 """
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,12 +14,17 @@ import cantools
 from epc_hil.codec.e2e import Protection
 from epc_hil.codec.layout import Field
 from epc_hil.errors import ConfigError
+from epc_hil.files import check_keys, read_toml
 from epc_hil.paths import DBC_DIR
 from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
 
 DEFAULT_DBC = DBC_DIR / "epc.dbc"
 DEFAULT_MAPPING = DBC_DIR / "epc_mapping.toml"
 DEFAULT_COMMAND_TIMEOUT = 0.050  # s
+# The fail-safe must act within a second and cannot be shorter than a command cycle: a longer
+# one leaves the valves energised too long after an ECU died (50 meant as ms would be 50 s).
+COMMAND_TIMEOUT_RANGE = (1e-3, 1.0)  # s
+MAX_CYCLE_TIME = 60.0  # s: GenMsgCycleTime of a frame the emulator sends or listens to
 
 # Emulator status a status frame may carry, and what a control frame may ask.
 STATUS_NAMES = (
@@ -32,6 +36,10 @@ CONTROL_NAMES = ("request", "event_id")
 _SECTIONS = {"inputs": INPUT_NAMES, "signals": SIGNAL_NAMES, "status": STATUS_NAMES, "control": CONTROL_NAMES}
 _ENTRY_KEYS = {"message", "signal", "unit", "scale", "offset", "quantum", "noise"}
 _SENSOR_KEYS = {"quantum", "noise"}
+# The keys of each table; a key not listed is refused, with the file and the key.
+E2E_KEYS = {"counter", "crc", "data_id"}
+CODEC_KEYS = {"command_timeout"}
+J1939_KEYS = {"match_pgn", "addresses"}
 
 
 @dataclass(frozen=True)
@@ -108,7 +116,7 @@ def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = N
     dbc_path = Path(dbc_path or DEFAULT_DBC)
     mapping_path = Path(mapping_path or DEFAULT_MAPPING)
     db = _read_dbc(dbc_path)
-    mapping = _read_toml(mapping_path)
+    mapping = read_toml(mapping_path, "mapping file")
     return _Loader(db, dbc_path, mapping, mapping_path).matrix()
 
 
@@ -119,17 +127,6 @@ def _read_dbc(path: Path):
         raise ConfigError(f"{path}: no such DBC file") from None
     except Exception as exc:  # cantools raises its own parse errors and plain ones alike
         raise ConfigError(f"{path}: not a usable DBC file: {exc}") from None
-
-
-def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such mapping file") from None
-    except tomllib.TOMLDecodeError as exc:
-        # A plant variable given twice in one table lands here ("Cannot overwrite a value").
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
 
 
 class _Loader:
@@ -240,6 +237,7 @@ class _Loader:
         where = f"[e2e] {name}"
         if not isinstance(entry, dict) or not {"counter", "crc", "data_id"} <= set(entry):
             raise self.fail(where, "needs { counter = ..., crc = ..., data_id = ... }")
+        check_keys(entry, E2E_KEYS, f"{self.path}: {where}")
         message = self.message(where, name)
         crc = self.signal(where, message, entry["crc"])
         counter = self.signal(where, message, entry["counter"])
@@ -266,11 +264,11 @@ class _Loader:
 
     def command_timeout(self) -> float:
         codec = self.table("codec")
-        if extra := set(codec) - {"command_timeout"}:
-            raise self.fail("[codec]", f"unknown key {sorted(extra)[0]!r}")
+        check_keys(codec, CODEC_KEYS, f"{self.path}: [codec]")
         timeout = self.number("[codec]", codec, "command_timeout", DEFAULT_COMMAND_TIMEOUT)
-        if timeout <= 0.0:
-            raise self.fail("[codec] command_timeout", f"must be positive, not {timeout}")
+        lo, hi = COMMAND_TIMEOUT_RANGE
+        if not lo <= timeout <= hi:
+            raise self.fail("[codec] command_timeout", f"{timeout!r} s is outside {lo:g}..{hi:g} s")
         return timeout
 
     def match_pgn(self) -> bool:
@@ -290,8 +288,7 @@ class _Loader:
 
     def addresses(self) -> dict[str, int]:
         j1939 = self.table("j1939")
-        if extra := set(j1939) - {"match_pgn", "addresses"}:
-            raise self.fail("[j1939]", f"unknown key {sorted(extra)[0]!r}")
+        check_keys(j1939, J1939_KEYS, f"{self.path}: [j1939]")
         addresses = j1939.get("addresses", {})
         if not isinstance(addresses, dict):
             raise self.fail("[j1939.addresses]", "must be a table of node = address")
@@ -315,3 +312,11 @@ class _Loader:
         for m in matrix.messages_of(matrix.inputs, matrix.signals, matrix.status):
             if m.cycle_time is None:
                 raise self.fail(m.name, f"message {m.name!r} has no GenMsgCycleTime in {self.dbc_path}")
+            if not 0.0 < m.cycle_time <= MAX_CYCLE_TIME or not 0.0 <= m.phase <= MAX_CYCLE_TIME:
+                raise self.fail(m.name, f"message {m.name!r} has GenMsgCycleTime {m.cycle_time * 1e3:g} ms and "
+                                        f"GenMsgStartDelayTime {m.phase * 1e3:g} ms in {self.dbc_path}: each must "
+                                        f"lie in 0..{MAX_CYCLE_TIME * 1e3:g} ms, the cycle above 0")
+        slowest = max(m.cycle_time for m in matrix.messages_of(matrix.inputs))
+        if matrix.command_timeout < slowest:
+            raise self.fail("[codec] command_timeout", f"{matrix.command_timeout!r} s is shorter than the command "
+                                                       f"frames' cycle time ({slowest * 1e3:g} ms)")

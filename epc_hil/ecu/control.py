@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from epc_hil.errors import ConfigError
+
 from epc_hil.plant.state import VALVES
 
 SL, BL, SE, BE = (VALVES.index(v) for v in ("sl", "bl", "se", "be"))
@@ -41,13 +43,13 @@ class ControlParams:
 
     def __post_init__(self):
         if not 0 < self.band_stop <= self.band_start < self.band_big:
-            raise ValueError("need 0 < band_stop <= band_start < band_big")
+            raise ConfigError("need 0 < band_stop <= band_start < band_big")
         if not 0 <= self.band_big_off <= self.band_big:
-            raise ValueError("need 0 <= band_big_off <= band_big")
+            raise ConfigError("need 0 <= band_big_off <= band_big")
         if not (0 < self.md_hold <= self.md_peak <= 1):
-            raise ValueError("need 0 < md_hold <= md_peak <= 1")
+            raise ConfigError("need 0 < md_hold <= md_peak <= 1")
         if self.t_lead < 0 or self.tau_v <= 0 or self.t_peak < 0 or self.t_breakaway < 0:
-            raise ValueError("t_lead, t_peak and t_breakaway must be >= 0, tau_v > 0")
+            raise ConfigError("t_lead, t_peak and t_breakaway must be >= 0, tau_v > 0")
 
 
 class PositionController:

@@ -14,12 +14,16 @@ From the command line (``--setpoint MM``, ``--shifts N``) or a small TOML profil
     shift = true         # one full clutching cycle for a gear change
 """
 
-import tomllib
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.errors import ConfigError
+from epc_hil.files import read_toml
+
+
+MAX_STEPS = 100_000  # a day of gear shifts; --shifts has the same bound
 
 
 @dataclass(frozen=True)
@@ -48,11 +52,7 @@ _SHIFT_KEYS = {  # profile key -> (ShiftParams field, factor to SI)
 def load_profile(path: str | Path) -> tuple[list[Step], ShiftParams]:
     """Read a profile file; every mistake is a ConfigError naming the file and key."""
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    return parse_profile(path, doc)
+    return parse_profile(path, read_toml(path, "ECU profile"))
 
 
 def parse_profile(path: str | Path, doc: dict) -> tuple[list[Step], ShiftParams]:
@@ -65,14 +65,16 @@ def parse_profile(path: str | Path, doc: dict) -> tuple[list[Step], ShiftParams]
 
 
 def _number(path: Path, key: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{path}: {key} must be a number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(f"{path}: {key} must be a finite number, got {value!r}")
     return float(value)
 
 
 def _steps(path: Path, raw) -> list[Step]:
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{path}: step must be a non-empty array of tables ([[step]])")
+    if len(raw) > MAX_STEPS:
+        raise ConfigError(f"{path}: {len(raw)} steps, more than the {MAX_STEPS} a profile may have")
     steps = []
     for k, entry in enumerate(raw):
         where = f"step[{k}]"

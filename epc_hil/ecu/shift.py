@@ -8,6 +8,8 @@ builds up here: a slow ramp is a smooth launch), and finally vent the chamber.
 
 from dataclasses import dataclass
 
+from epc_hil.errors import ConfigError
+
 PHASES = ("disengage", "hold", "engage-fast", "engage-slow", "vent")
 
 
@@ -24,9 +26,9 @@ class ShiftParams:
 
     def __post_init__(self):
         if not 0 < self.x_kiss < self.x_open:
-            raise ValueError("need 0 < x_kiss < x_open")
+            raise ConfigError("need 0 < x_kiss < x_open")
         if self.t_hold < 0 or self.t_slow <= 0 or self.x_reached <= 0 or self.p_vented <= 0:
-            raise ValueError("need t_hold >= 0 and t_slow, x_reached, p_vented > 0")
+            raise ConfigError("need t_hold >= 0 and t_slow, x_reached, p_vented > 0")
 
 
 class GearShift:

@@ -7,6 +7,8 @@ resumes by itself on a flickering sensor is worse than one that stops.
 
 from dataclasses import dataclass
 
+from epc_hil.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class WatchParams:
@@ -23,9 +25,9 @@ class WatchParams:
 
     def __post_init__(self):
         if self.t_timeout <= 0 or self.t_startup <= 0 or self.n_protection < 1:
-            raise ValueError("need t_timeout > 0, t_startup > 0 and n_protection >= 1")
+            raise ConfigError("need t_timeout > 0, t_startup > 0 and n_protection >= 1")
         if not (self.p_ch_min < self.p_ch_max and self.x_pst_min < self.x_pst_max):
-            raise ValueError("need p_ch_min < p_ch_max and x_pst_min < x_pst_max")
+            raise ConfigError("need p_ch_min < p_ch_max and x_pst_min < x_pst_max")
 
 
 @dataclass(frozen=True)

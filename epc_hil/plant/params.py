@@ -24,13 +24,13 @@ Entries that faults write at run time (defaults in brackets):
 import csv
 import dataclasses
 import math
-import tomllib
 import types
 from pathlib import Path
 
 import numpy as np
 
 from epc_hil.errors import ConfigError
+from epc_hil.files import read_text, read_toml
 from epc_hil.paths import MODEL_DIR
 from epc_hil.plant.state import VALVES
 
@@ -124,10 +124,7 @@ def load_params(path=None, overrides=None, load_curve=None) -> Params:
 def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
     """The load characteristic: CSV ``x_pst [mm], F_load [N]``, ``#`` lines are comments."""
     path = Path(path)
-    try:
-        lines = [line for line in path.read_text().splitlines() if line.strip() and not line.startswith("#")]
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read load curve: {exc.strerror}") from exc
+    lines = [line for line in read_text(path, "load curve").splitlines() if line.strip() and not line.startswith("#")]
     rows = list(csv.reader(lines))
     if not rows or [c.strip() for c in rows[0]] != ["x_pst [mm]", "F_load [N]"]:
         raise ConfigError(f"{path}: header must be 'x_pst [mm],F_load [N]'")
@@ -149,12 +146,7 @@ def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_table(path: Path, complete: bool):
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read parameter file: {exc.strerror}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "parameter file")
     values, sources = {}, {}
     for key, entry in data.items():
         where = f"{path}: [{key}]"

@@ -12,10 +12,10 @@ from epc_hil.codec import PlantCodec
 from epc_hil.codec.database import load
 from epc_hil.errors import ConfigError
 from epc_hil.plant.cases import INITIAL_STATES
-from epc_hil.plant.params import load_params
+from epc_hil.plant.params import Params, load_params
 from epc_hil.runtime.bus import BusLink, Report
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
-from epc_hil.runtime.log import FrameLog, PlantTrace
+from epc_hil.runtime.log import FrameLog, PlantTrace, check_log_format
 from epc_hil.runtime.loop import Emulator
 from epc_hil.solver.base import Stepper
 
@@ -84,11 +84,31 @@ def build_emulator(
     trace_rate: float = 100.0,
     report: Report = report_to_stderr,
 ) -> Emulator:
-    """An emulator ready to ``run``; ``scenario`` is a ``ScenarioHook`` (it sets the start)."""
+    """An emulator ready to ``run``; ``scenario`` is a ``ScenarioHook`` (it sets the start).
+
+    ``params`` is a ``Params``, or a TOML file of entries overriding ``model/table7.toml``.
+    Every input is read and the bus opened before the log and the trace are: a start that
+    fails leaves no output touched, and closes the bus."""
     codec = PlantCodec(load(dbc, mapping))
-    stepper = make_stepper(solver, load_params(params), initial_state(initial or DEFAULT_INITIAL))
+    if not isinstance(params, Params):
+        params = load_params(overrides=params)
+    stepper = make_stepper(solver, params, initial_state(initial or DEFAULT_INITIAL))
     the_clock = RealTimeClock(period) if clock == "realtime" else VirtualClock(period)
-    frame_log = FrameLog(log) if log else None
-    plant_trace = PlantTrace(trace, 1.0 / trace_rate) if trace else None
-    return Emulator(open_link(open_bus, report), codec, stepper, the_clock, scenario=scenario,
-                    frame_log=frame_log, trace=plant_trace)
+    if log:
+        check_log_format(log)
+    link = open_link(open_bus, report)
+    sinks = []
+    try:
+        emulator = Emulator(link, codec, stepper, the_clock, scenario=scenario)
+        if log:
+            emulator.frame_log = FrameLog(log)
+            sinks.append(emulator.frame_log)
+        if trace:
+            emulator.trace = PlantTrace(trace, 1.0 / trace_rate)
+            sinks.append(emulator.trace)
+    except BaseException:
+        for sink in sinks:
+            sink.output.discard()
+        link.close()
+        raise
+    return emulator

@@ -10,6 +10,9 @@ import time
 from epc_hil.errors import ConfigError
 
 _perf = time.perf_counter
+# s: the loop periods the real-time solver is validated at (docs/solver.md); a period outside
+# costs unbounded work in one compiled call (1e6 s) or does no substeps at all (1e299 s).
+PERIOD_RANGE = (0.5e-3, 10e-3)
 
 
 def use_fifo_scheduling(priority: int) -> None:

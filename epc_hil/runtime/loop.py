@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from epc_hil.errors import PlantDomainError
+from epc_hil.errors import EpcHilError, SimulationError
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
@@ -150,11 +150,14 @@ class Emulator:
                     next_status += status_every
         except BaseException as exc:
             self._stop_reason = self._stop_reason or f"{type(exc).__name__}: {exc}"
-            if isinstance(exc, PlantDomainError):
+            if isinstance(exc, SimulationError):
                 self._final_state = FAULT
+            try:
+                self.close()
+            except EpcHilError as late:  # a log that failed too: said after the first error
+                exc.add_note(str(late))
             raise
-        finally:
-            self.close()
+        self.close()
         return self.summary()
 
     def _warm_up(self) -> None:
@@ -170,17 +173,24 @@ class Emulator:
         self._stop_reason = reason
 
     def close(self) -> None:
-        """Say ``Stopped`` on the bus, then close the logs and the bus; once only."""
+        """Say ``Stopped`` on the bus, then close the logs and the bus; once only. The bus is
+        closed even when a log cannot be (a full disk): that error is raised after."""
         if self._closed:
             return
         self._closed = True
+        failures = []
         try:
             self._say_stopped()
         finally:
             for sink in (self.frame_log, self.trace):
                 if sink is not None:
-                    sink.close()
+                    try:
+                        sink.close()
+                    except EpcHilError as exc:
+                        failures.append(exc)
             self.link.close()
+        if failures:
+            raise failures[0]
 
     def _say_stopped(self) -> None:
         """The status frames once more, off their schedule, so that the ECU hears the emulator

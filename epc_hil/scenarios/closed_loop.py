@@ -11,7 +11,7 @@ from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.ecu.controller import ClutchEcu, EcuParams
 from epc_hil.ecu.node import EcuNode
-from epc_hil.errors import PlantDomainError
+from epc_hil.errors import SimulationError
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
 from epc_hil.runtime.log import PlantTrace
@@ -41,13 +41,13 @@ def run_closed_loop(scenario: Scenario, stepper, matrix: Matrix | None = None, o
     ecu_every = max(1, round(node.period / scenario.period))
     error = None
     try:
-        for k in range(round(scenario.duration / scenario.period) + 1):
+        for k in range(scenario.periods + 1):
             if k % ecu_every == 0:
                 node.tick(stepper.t)
             emulator.step()
             if on_period is not None:
                 on_period(emulator, node)
-    except PlantDomainError as exc:
+    except SimulationError as exc:
         error = str(exc)
     finally:
         emulator.close()

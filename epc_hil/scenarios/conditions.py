@@ -14,16 +14,26 @@ Names are resolved when the condition is compiled, against the variables a run o
 (``epc_hil.scenarios.variables``); an unknown name is an error then, not in the middle of a run.
 A compiled condition gives, besides true/false, a *margin*: how far it is from flipping
 (``b - a`` for ``a < b``; the smaller of two for ``and``, the larger for ``or``), which lets a
-passed ``never`` report its closest approach.
+passed ``never`` report its closest approach. A comparison of a NaN (a plant or sensor that
+produced no number) has a NaN margin and does not hold; the expectations fail on it.
+
+A condition is at most ``MAX_LENGTH`` characters and nests at most ``MAX_DEPTH`` deep (``not``,
+parentheses, ``abs``, unary minus): parsing and evaluating it costs time linear in its length
+and a bounded stack, so a file that passes ``epc-hil scenarios check`` cannot fail mid-run.
 """
 
 import re
 from dataclasses import dataclass
 from typing import Callable
 
+from epc_hil.errors import ConfigError
+
+MAX_LENGTH = 4096  # characters: a real condition is a line; this is a hundred comparisons
+MAX_DEPTH = 32
+
 _TOKEN = re.compile(
     r"\s*(?:(?P<num>\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
-    r"|(?P<name>[A-Za-z_][A-Za-z0-9_.]*)|(?P<op><=|>=|==|!=|[<>()+\-*/]))"
+    r"|(?P<name>[A-Za-z_][A-Za-z0-9_.]*)|(?P<op><=|>=|==|!=|[<>()+\-*/])|(?P<bad>\S))"
 )
 _COMPARE = {
     "<": lambda a, b: b - a,
@@ -39,7 +49,7 @@ _KEYWORDS = {"and", "or", "not", "abs"}
 Value = Callable[[object], float]  # reads one number from a run's sample
 
 
-class ConditionError(ValueError):
+class ConditionError(ConfigError):
     """A condition does not parse or names an unknown variable; the message says where."""
 
 
@@ -60,13 +70,11 @@ class Condition:
 
 
 def _tokens(text: str) -> list[str]:
-    out, pos = [], 0
-    while pos < len(text):
-        if text[pos:].strip() == "":
-            break
+    out, pos, end = [], 0, len(text.rstrip())
+    while pos < end:
         m = _TOKEN.match(text, pos)
-        if not m or m.end() == pos:
-            raise ConditionError(f"unexpected character {text[pos:].strip()[0]!r} at column {pos + 1}")
+        if m.lastgroup == "bad":
+            raise ConditionError(f"unexpected character {m.group('bad')!r} at column {m.start('bad') + 1}")
         out.append(m.group(m.lastgroup))
         pos = m.end()
     return out
@@ -75,6 +83,12 @@ def _tokens(text: str) -> list[str]:
 class _Parser:
     def __init__(self, text: str, resolve: Callable[[str], Value]):
         self.toks, self.i, self.resolve, self.names = _tokens(text), 0, resolve, []
+        self.depth = 0
+
+    def deeper(self):
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            raise ConditionError(f"nested more than {MAX_DEPTH} deep")
 
     def peek(self):
         return self.toks[self.i] if self.i < len(self.toks) else None
@@ -95,29 +109,40 @@ class _Parser:
         return node
 
     def expr(self):
-        node = self.conjunction()
-        while self.peek() == "or":
-            self.take()
-            left, right = node, self.conjunction()
-            node = lambda s, l=left, r=right: _either(l(s), r(s))
-        return node
+        return self._chain("or", self.conjunction, _either)
 
     def conjunction(self):
-        node = self.negation()
-        while self.peek() == "and":
+        return self._chain("and", self.negation, _both)
+
+    def _chain(self, keyword, operand, combine):
+        """``operand (keyword operand)*``, evaluated in a loop: a long chain is no deep stack."""
+        nodes = [operand()]
+        while self.peek() == keyword:
             self.take()
-            left, right = node, self.negation()
-            node = lambda s, l=left, r=right: _both(l(s), r(s))
-        return node
+            nodes.append(operand())
+        if len(nodes) == 1:
+            return nodes[0]
+
+        def chain(s):
+            result = nodes[0](s)
+            for node in nodes[1:]:
+                result = combine(result, node(s))
+            return result
+
+        return chain
 
     def negation(self):
         if self.peek() == "not":
             self.take()
+            self.deeper()
             inner = self.negation()
+            self.depth -= 1
             return lambda s: _negate(inner(s))
         if self.peek() == "(" and self._parenthesised_condition():
             self.take("(")
+            self.deeper()
             node = self.expr()
+            self.depth -= 1
             self.take(")")
             return node
         return self.comparison()
@@ -146,27 +171,43 @@ class _Parser:
         margin, strict = _COMPARE[op], op in _STRICT
 
         def compare(s):
-            m = margin(left(s), right(s))
+            m = margin(left(s), right(s))  # NaN if an operand is: then neither > nor >= holds
             return (m > 0.0 if strict else m >= 0.0), m
 
         return compare
 
     def sum(self):
-        node = self.product()
-        while self.peek() in ("+", "-"):
-            op, left, right = self.take(), node, self.product()
-            node = (lambda s, l=left, r=right: l(s) + r(s)) if op == "+" else (lambda s, l=left, r=right: l(s) - r(s))
-        return node
+        return self._terms(("+", "-"), self.product)
 
     def product(self):
-        node = self.factor()
-        while self.peek() in ("*", "/"):
-            op, left, right = self.take(), node, self.factor()
-            node = (lambda s, l=left, r=right: l(s) * r(s)) if op == "*" else (lambda s, l=left, r=right: _divide(l(s), r(s)))
-        return node
+        return self._terms(("*", "/"), self.factor)
+
+    def _terms(self, ops, operand):
+        """``operand (op operand)*`` left to right, evaluated in a loop."""
+        first, rest = operand(), []
+        while self.peek() in ops:
+            rest.append((_ARITHMETIC[self.take()], operand()))
+        if not rest:
+            return first
+
+        def terms(s):
+            value = first(s)
+            for op, node in rest:
+                value = op(value, node(s))
+            return value
+
+        return terms
 
     def factor(self):
         tok = self.take()
+        if tok in ("-", "(", "abs"):
+            self.deeper()
+            node = self._compound(tok)
+            self.depth -= 1
+            return node
+        return self._atom(tok)
+
+    def _compound(self, tok):
         if tok == "-":
             inner = self.factor()
             return lambda s: -inner(s)
@@ -174,11 +215,12 @@ class _Parser:
             node = self.sum()
             self.take(")")
             return node
-        if tok == "abs":
-            self.take("(")
-            node = self.sum()
-            self.take(")")
-            return lambda s: abs(node(s))
+        self.take("(")
+        node = self.sum()
+        self.take(")")
+        return lambda s: abs(node(s))
+
+    def _atom(self, tok):
         if tok[0].isdigit() or tok[0] == ".":
             value = float(tok)
             return lambda s: value
@@ -190,15 +232,19 @@ class _Parser:
 
 
 def _both(a, b):
+    if a[1] != a[1] or b[1] != b[1]:
+        return False, float("nan")  # undefined stays undefined, whichever side it is on
     return a[0] and b[0], min(a[1], b[1])
 
 
 def _either(a, b):
+    if a[1] != a[1] or b[1] != b[1]:
+        return False, float("nan")
     return a[0] or b[0], max(a[1], b[1])
 
 
 def _negate(a):
-    return not a[0], -a[1]
+    return (not a[0]) and a[1] == a[1], -a[1]
 
 
 def _divide(a, b):
@@ -206,10 +252,15 @@ def _divide(a, b):
     return a / b if b != 0.0 else (float("inf") if a >= 0.0 else float("-inf"))
 
 
+_ARITHMETIC = {"+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b, "/": _divide}
+
+
 def compile_condition(text: str, resolve: Callable[[str], Value]) -> Condition:
     """Parse ``text``; ``resolve(name)`` gives a reader of the named variable or raises KeyError."""
     if not isinstance(text, str) or not text.strip():
         raise ConditionError("a condition must be a non-empty string")
+    if len(text) > MAX_LENGTH:
+        raise ConditionError(f"{len(text)} characters, longer than the {MAX_LENGTH} a condition may have")
 
     def checked(name: str) -> Value:
         try:

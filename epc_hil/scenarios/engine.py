@@ -21,10 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from epc_hil.errors import ConfigError
+from epc_hil.errors import ConfigError, SignalDomainError
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import INITIAL_STATES
-from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, STATE_NAMES, T_AMB, X_PST
+from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, SIGNAL_NAMES, STATE_NAMES, T_AMB, X_PST
 from epc_hil.scenarios.faults import GROUPS, Fault, FaultContext, FaultParamError
 from epc_hil.scenarios.format import Event, Scenario, Start
 from epc_hil.scenarios.variables import Sample
@@ -84,13 +84,20 @@ class ScenarioRun:
         self.ctx: FaultContext | None = None
         self.stepper = self.codec = None
         self.u = np.zeros(N_INPUTS)
-        self.pending = list(scenario.events)
+        # Pending events by kind, each in file order: a period looks at the next timed event
+        # only, and at the conditions still waiting; the events due fire in file order.
+        self._order = {id(e): n for n, e in enumerate(scenario.events)}
+        self._timed = sorted((e for e in scenario.events if e.at is not None), key=lambda e: e.at)
+        self._next_timed = 0
+        self.waiting = [e for e in scenario.events if e.when is not None]
+        self.on_trigger = [e for e in scenario.events if e.trigger is not None]
         self.due: list[Event] = []  # condition and host triggers to fire at the next boundary
         self.active: list[_Active] = []
         self.fired: dict[str, float] = {}
         self.records: list[Record] = []
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
         self.fault_bits = 0
+        self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
         """Reset the plant to the scenario's initial state and disturbances; check every fault
@@ -110,10 +117,16 @@ class ScenarioRun:
         self.u = np.asarray(self.codec.command(t)[0], dtype=float)
         for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
             self._stop(a, t, "expire", f"after {a.event.duration:g} s")
-        for event in [e for e in self.pending if e in self.due or (e.at is not None and t >= e.at - _EPS)]:
-            self.pending.remove(event)
-            self._fire(event, t)
-        self.due.clear()
+        due, self.due = self.due, []
+        while self._next_timed < len(self._timed) and t >= self._timed[self._next_timed].at - _EPS:
+            due.append(self._timed[self._next_timed])
+            self._next_timed += 1
+        if due:
+            fired = {id(e) for e in due}
+            self.waiting = [e for e in self.waiting if id(e) not in fired]
+            self.on_trigger = [e for e in self.on_trigger if id(e) not in fired]
+            for event in sorted(due, key=lambda e: self._order[id(e)]):
+                self._fire(event, t)
         ctx = self.ctx
         ctx.d = d
         np.copyto(d, self.scenario.start.d)
@@ -126,7 +139,7 @@ class ScenarioRun:
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``
         fire at the next ``step`` (the loop asks before the step of the same boundary)."""
-        self.due.extend(e for e in self.pending if e.trigger == event and e not in self.due)
+        self.due.extend(e for e in self.on_trigger if e.trigger == event and e not in self.due)
 
     def _fire(self, event: Event, t: float) -> None:
         self.fired[event.id] = t
@@ -151,6 +164,7 @@ class ScenarioRun:
         self.fault_bits = 0
         for a in self.active:
             self.fault_bits |= 1 << GROUPS.index(a.fault.group)
+        self._sensor_faults = any(a.fault.group == "sensor" for a in self.active)
         log.info("%s", record)
         if self.on_event is not None:
             self.on_event(record)
@@ -159,15 +173,26 @@ class ScenarioRun:
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
         sensed = signals.copy()
-        for a in self.active:
-            a.fault.sense(sensed, t)
+        with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
+            for a in self.active:
+                a.fault.sense(sensed, t)
+        if self._sensor_faults and not np.isfinite(sensed).all():
+            self._not_a_number(sensed, t)
         sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed)
-        for event in self.pending:
-            if event.when is not None and event not in self.due and event.when.holds(sample):
+        for event in self.waiting:
+            if event not in self.due and event.when.holds(sample):
                 self.due.append(event)
         for m in self.monitors:
             m.feed(sample, self.fired.get(m.exp.after))
         return sensed
+
+    def _not_a_number(self, sensed: np.ndarray, t: float) -> None:
+        """Sensor faults that compose to inf or NaN (a gain of 1e308, then 0) end the run as a
+        plant that left its domain does, naming the signal and the faults on it."""
+        j = int(np.flatnonzero(~np.isfinite(sensed))[0])
+        name = SIGNAL_NAMES[j]
+        on_it = [a.event.id for a in self.active if getattr(a.fault, "i", None) == j]
+        raise SignalDomainError(name, float(sensed[j]), t, f"the sensor faults {', '.join(on_it)} give no number")
 
     # -- 3. the frames due at the boundary -----------------------------------------------
 

@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from epc_hil.errors import ConfigError
 from epc_hil.plant import params as P
 from epc_hil.plant.state import (
     D_DOMAIN_HI, D_DOMAIN_LO, P_SUP, SIGNAL_NAMES, T_AMB, T_SUP, U_SUP, VALVES,
@@ -27,7 +28,7 @@ GROUPS = ("valve", "pneumatic", "electric", "mechanic", "sensor", "bus", "temper
 REQUIRED = object()
 
 
-class FaultParamError(ValueError):
+class FaultParamError(ConfigError):
     """A fault parameter is missing, unknown or impossible; ``key`` names it."""
 
     def __init__(self, key: str, why: str):

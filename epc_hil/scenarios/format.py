@@ -6,7 +6,6 @@ described in docs/scenarios.md.
 """
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,13 +14,19 @@ import numpy as np
 from epc_hil.ecu.program import Step, parse_profile
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.errors import ConfigError
+from epc_hil.files import read_toml
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import D_NOMINAL, DIST_NAMES, INPUT_NAMES, STATE_NAMES
+from epc_hil.runtime.clock import PERIOD_RANGE
 from epc_hil.scenarios.conditions import Condition, ConditionError, compile_condition
 from epc_hil.scenarios.faults import FAULTS, Fault, FaultKind, FaultParamError
 from epc_hil.scenarios.variables import resolve
 
 EXPECTATION_KINDS = ("always", "never", "eventually")
+# Sizes a file may have: a bench test is seconds to hours with tens of events; these bounds
+# keep a mistyped file (duration = 1e12) from passing `check` and then running for ever.
+MAX_DURATION = 86_400.0  # s, one day
+MAX_ROWS = {"events": 1000, "expect": 1000, "commands": 100_000}  # a command profile may be dense
 _TOP_KEYS = {"name", "description", "duration", "period", "start", "commands", "events", "expect", "ecu"}
 _EVENT_KEYS = {"id", "at", "when", "trigger", "apply", "clear", "duration"}
 _EXPECT_KEYS = {"name", "after", "from", "within", "for", "hold", *EXPECTATION_KINDS}
@@ -82,6 +87,11 @@ class Scenario:
     ecu: tuple[list[Step], ShiftParams] | None  # the reference ECU's program: a closed-loop run
 
     @property
+    def periods(self) -> int:
+        """The periods a run takes: enough to reach the duration (the last may end past it)."""
+        return math.ceil(self.duration / self.period - 1e-9)
+
+    @property
     def groups(self) -> tuple[str, ...]:
         return tuple(sorted({e.kind.group for e in self.events if e.kind is not None}))
 
@@ -107,9 +117,11 @@ class _Reader:
         value = data.get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
             self.fail(key, f"must be an array of tables ([[{key}]])")
+        if len(value) > MAX_ROWS[key]:
+            self.fail(key, f"{len(value)} entries, more than the {MAX_ROWS[key]} a scenario may have")
         return value
 
-    def number(self, data, key, where, *, lo=-math.inf, lo_open=False, default=None):
+    def number(self, data, key, where, *, lo=-math.inf, lo_open=False, hi=math.inf, default=None):
         if key not in data:
             if default is None:
                 self.fail(f"{where}{key}", "missing")
@@ -119,6 +131,8 @@ class _Reader:
             self.fail(f"{where}{key}", f"{value!r} is not a finite number")
         if value < lo or (lo_open and value == lo):
             self.fail(f"{where}{key}", f"{value!r} must be {'>' if lo_open else '>='} {lo:g}")
+        if value > hi:
+            self.fail(f"{where}{key}", f"{value!r} must be <= {hi:g}")
         return float(value)
 
     def string(self, data, key, where, default=None):
@@ -136,20 +150,14 @@ class _Reader:
 
 def load_scenario(path) -> Scenario:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return parse_scenario(data, path)
+    return parse_scenario(read_toml(path, "scenario file"), path)
 
 
 def parse_scenario(data: dict, path: Path) -> Scenario:
     r = _Reader(path)
     r.table(data, "", _TOP_KEYS)
-    duration = r.number(data, "duration", "", lo=0.0, lo_open=True)
-    period = r.number(data, "period", "", lo=0.0, lo_open=True, default=1e-3)
+    duration = r.number(data, "duration", "", lo=0.0, lo_open=True, hi=MAX_DURATION)
+    period = r.number(data, "period", "", lo=PERIOD_RANGE[0], hi=PERIOD_RANGE[1], default=1e-3)
     if period > duration:
         r.fail("period", f"{period!r} s is longer than the duration ({duration!r} s)")
     ecu = data.get("ecu")

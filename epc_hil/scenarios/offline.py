@@ -12,7 +12,7 @@ import numpy as np
 
 from epc_hil.codec.database import Matrix, load
 from epc_hil.codec.plant_side import PlantCodec
-from epc_hil.errors import PlantDomainError
+from epc_hil.errors import SimulationError
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import Scenario
@@ -56,7 +56,7 @@ def run_offline(scenario: Scenario, stepper, matrix: Matrix | None = None, on_ev
     run = ScenarioRun(scenario, on_event)
     d = D_NOMINAL.copy()
     run.start(stepper, ScriptedCommands(scenario.commands, sent_messages(matrix)), d)
-    n = round(scenario.duration / scenario.period)
+    n = scenario.periods
     error = None
     try:
         for k in range(n + 1):
@@ -67,6 +67,6 @@ def run_offline(scenario: Scenario, stepper, matrix: Matrix | None = None, on_ev
                 on_period(t, stepper.x, run.u, d, sensed)
             if k < n:
                 stepper.advance(run.u, d, scenario.period)
-    except PlantDomainError as exc:
+    except SimulationError as exc:
         error = str(exc)
     return Outcome(scenario, run.finish(stepper.t), run.records, stepper.t, error)

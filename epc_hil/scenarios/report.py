@@ -2,10 +2,11 @@
 
 import json
 import math
+import re
 import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
+from epc_hil.files import write_file
 from epc_hil.scenarios.engine import Record
 from epc_hil.scenarios.format import Scenario
 from epc_hil.scenarios.verdicts import Verdict
@@ -63,7 +64,7 @@ def to_json(outcome: Outcome) -> dict:
 
 
 def write_json(outcomes: list[Outcome], path) -> None:
-    Path(path).write_text(json.dumps([to_json(o) for o in outcomes], indent=2) + "\n", encoding="utf-8")
+    write_file(path, json.dumps([to_json(o) for o in outcomes], indent=2) + "\n", "--json")
 
 
 def to_junit(outcomes: list[Outcome]) -> ET.ElementTree:
@@ -87,9 +88,23 @@ def to_junit(outcomes: list[Outcome]) -> ET.ElementTree:
             case = ET.SubElement(suite, "testcase", classname=f"scenarios.{o.scenario.name}", name="run")
             ET.SubElement(case, "error", message=o.error)
         ET.SubElement(suite, "system-out").text = "\n".join(str(r) for r in o.records)
+    for element in root.iter():
+        element.text = _xml_text(element.text)
+        element.attrib = {k: _xml_text(v) for k, v in element.attrib.items()}
     ET.indent(root)
     return ET.ElementTree(root)
 
 
+# Characters XML 1.0 does not allow, even escaped: the C0 controls but tab, newline and return.
+_NOT_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\ufffe\uffff]")
+
+
+def _xml_text(text: str | None) -> str | None:
+    """``text`` with the characters XML cannot hold written as ``\\xNN`` (a name from a file, say)."""
+    if text is None:
+        return None
+    return _NOT_XML.sub(lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 def write_junit(outcomes: list[Outcome], path) -> None:
-    to_junit(outcomes).write(path, encoding="utf-8", xml_declaration=True)
+    write_file(path, ET.tostring(to_junit(outcomes).getroot(), encoding="utf-8", xml_declaration=True), "--junit")

@@ -13,7 +13,7 @@ from epc_hil.scenarios.closed_loop import run_closed_loop
 from epc_hil.scenarios.engine import ScenarioRun, check_faults
 from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
-from epc_hil.scenarios.offline import run_offline
+from epc_hil.scenarios.offline import run_offline, sent_messages
 from epc_hil.scenarios.report import Outcome, summary_lines, write_json, write_junit
 
 
@@ -71,18 +71,26 @@ def run_scenario(scenario: Scenario, stepper, matrix: Matrix | None = None, on_e
 
 
 def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None, junit_path=None,
-              trace: PlantTrace | None = None, echo=print) -> list[Outcome]:
-    """Run each file on a fresh stepper; print events and verdicts; write the reports
-    (``trace``: the plant of a single file)."""
+              trace: tuple[str, float, str] | None = None, echo=print) -> list[Outcome]:
+    """Run each file on a fresh stepper; print events and verdicts; write the reports.
+
+    ``trace`` is (path, interval, option) of a CSV trace of the plant of a single file. Every
+    file is read and checked before the trace is opened and the first runs; a scenario whose
+    plant or solver fails is a failed scenario, and the others run."""
     files = scenario_files(paths)
     if trace is not None and len(files) != 1:
-        trace.close()
         raise ConfigError(f"a plant trace records one scenario, not {len(files)}")
+    scenarios = [load_scenario(path) for path in files]
+    first = make_stepper()
+    messages = sent_messages(matrix)
+    for scenario in scenarios:
+        check_faults(scenario, FaultContext(d=D_NOMINAL.copy(), p=first.p.copy(), p_base=first.p, messages=messages))
+    trace = PlantTrace(*trace) if trace is not None else None
     outcomes = []
-    for path in files:
-        scenario = load_scenario(path)
+    for n, (path, scenario) in enumerate(zip(files, scenarios)):
         echo(f"== {scenario.name} ({path}): {scenario.description}")
-        outcome = run_scenario(scenario, make_stepper(), matrix, on_event=lambda r: echo(str(r)), trace=trace)
+        outcome = run_scenario(scenario, first if n == 0 else make_stepper(), matrix,
+                               on_event=lambda r: echo(str(r)), trace=trace)
         outcomes.append(outcome)
         for line in summary_lines(outcome):
             echo(line)
@@ -97,9 +105,11 @@ def write_reports(outcomes: list[Outcome], json_path=None, junit_path=None) -> N
         write_junit(outcomes, junit_path)
 
 
-def finish_run(run: ScenarioRun, t_end: float, json_path=None, junit_path=None, echo=print) -> Outcome:
-    """Close a run the period loop drove (``epc-hil run --scenario``): verdicts and reports."""
-    outcome = Outcome(run.scenario, run.finish(t_end), run.records, t_end)
+def finish_run(run: ScenarioRun, t_end: float, json_path=None, junit_path=None, echo=print,
+               error: Exception | None = None) -> Outcome:
+    """Close a run the period loop drove (``epc-hil run --scenario``): verdicts and reports;
+    ``error`` is what ended it early."""
+    outcome = Outcome(run.scenario, run.finish(t_end), run.records, t_end, None if error is None else str(error))
     for line in summary_lines(outcome):
         echo(line)
     write_reports([outcome], json_path, junit_path)

@@ -25,7 +25,8 @@ class Monitor:
 
     The window opens ``start`` seconds after the anchor event fired (or after 0) and lasts
     ``span`` seconds or to ``end``, the end of the scenario; a run stopped before the window
-    closed (the plant left its domain, say) fails it. ``always`` fails at the first sample where the
+    closed (the plant left its domain, say) fails it, and so does a sample where the condition
+is undefined (reads a NaN). ``always`` fails at the first sample where the
     condition is false, ``never`` at the first where it is true; ``eventually`` passes at the
     first sample, no later than ``within`` after the window opens, where it is true (and with
     ``hold`` fails if it turns false again before the window closes).
@@ -63,6 +64,10 @@ class Monitor:
             return
         holds, margin = self.exp.condition.evaluate(sample)
         self.samples += 1
+        if margin != margin:
+            # A NaN reading decides nothing in the ECU's favour: the expectation fails on it.
+            self._decide(False, t, self._values(sample), f"undefined (a NaN value) at {t:.4f} s")
+            return
         kind = self.exp.kind
         if kind in ("always", "never"):
             violated = holds if kind == "never" else not holds

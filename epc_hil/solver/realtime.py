@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from epc_hil.errors import ConfigError
 from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant import model
 from epc_hil.plant import params as P
@@ -373,7 +374,7 @@ class RealTimeStepper(Stepper):
     def __init__(self, params: Params, x0: np.ndarray, t0: float = 0.0,
                  valve_step: float = VALVE_STEP, gas_step: float = GAS_STEP):
         if not (valve_step > 0.0 and gas_step > 0.0):
-            raise ValueError(f"valve_step and gas_step must be positive, got {valve_step}, {gas_step}")
+            raise ConfigError(f"valve_step and gas_step must be positive, got {valve_step}, {gas_step}")
         self.params = params
         self.valve_step, self.gas_step = float(valve_step), float(gas_step)
         n_load = len(params.load_x)
@@ -405,7 +406,7 @@ class RealTimeStepper(Stepper):
     def reset(self, x0: np.ndarray, t0: float = 0.0) -> None:
         x = np.asarray(x0, dtype=float)
         if x.shape != (N_STATES,):
-            raise ValueError(f"x0 must have {N_STATES} states, got shape {x.shape}")
+            raise ConfigError(f"x0 must have {N_STATES} states, got shape {x.shape}")
         self.x, self.t = x, float(t0)
         model.check_domain(self._x, self.t, self._p)
 
@@ -427,7 +428,7 @@ class RealTimeStepper(Stepper):
 
     def _set_period(self, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"the period must be a positive time, got {dt!r}")
+            raise ConfigError(f"the period must be a positive time, got {dt!r}")
         n_gas, n_valve = self.substeps(dt)
         self._work[DT], self._work[N_GAS], self._work[N_HALF] = dt, n_gas, n_valve // (2 * n_gas)
         self._dt = dt

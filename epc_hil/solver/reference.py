@@ -10,7 +10,7 @@ zero is held there (Table 2, released) until the valve is driven again.
 import numpy as np
 from scipy.integrate import BDF, LSODA, Radau
 
-from epc_hil.errors import EpcHilError
+from epc_hil.errors import ConfigError, SimulationError
 from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant import model
 from epc_hil.plant import params as P
@@ -30,7 +30,7 @@ CURRENT_EVENTS = range(4)
 _T_SAME = 1e-12  # s: root resolution; roots this close to a restart belong to the restart
 
 
-class IntegratorError(EpcHilError):
+class IntegratorError(SimulationError):
     """The reference integrator could not continue (the message names the time and cause)."""
 
 
@@ -83,7 +83,7 @@ class ReferenceStepper(Stepper):
     def __init__(self, params: Params, x0: np.ndarray, t0: float = 0.0, rtol: float = 1e-8,
                  method: str = "Radau"):
         if method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+            raise ConfigError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
         self.params = params
         self.p = params.p.copy()
         self.rtol = rtol

@@ -13,18 +13,20 @@ time ``t``:
 import csv
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from epc_hil.errors import ConfigError
+from epc_hil.files import read_text, read_toml
 from epc_hil.plant.profile import Profile
 from epc_hil.plant.state import (
     D_NOMINAL, DIST_NAMES, DIST_UNITS, INPUT_NAMES, N_INPUTS, N_SIGNALS, N_STATES,
 )
 from epc_hil.solver.base import Stepper
 from epc_hil.trace import Trace
+
+MAX_ROWS = 1_000_000  # a trace row holds 36 numbers: 0.3 GB at most
 
 _INPUT_COLUMNS = {**{name: ("1", k) for k, name in enumerate(INPUT_NAMES)},
                   **{name: (unit, N_INPUTS + k) for k, (name, unit) in enumerate(zip(DIST_NAMES, DIST_UNITS))}}
@@ -37,11 +39,14 @@ def simulate(stepper: Stepper, profile: Profile, t_end: float, dt_out: float) ->
     are constant over every call.
     """
     t0 = stepper.t
-    if not dt_out > 0.0:
-        raise ConfigError(f"simulate: dt_out must be > 0, got {dt_out}")
-    if not t_end > t0:
-        raise ConfigError(f"simulate: t_end = {t_end} must be after the start time {t0}")
+    if not 0.0 < dt_out < math.inf:
+        raise ConfigError(f"simulate: dt_out must be a positive finite time, got {dt_out}")
+    if not t0 < t_end < math.inf:
+        raise ConfigError(f"simulate: t_end = {t_end} must be a finite time after the start time {t0}")
     n = int(math.ceil((t_end - t0) / dt_out - 1e-9))
+    if n > MAX_ROWS:
+        raise ConfigError(f"simulate: {t_end - t0:g} s every {dt_out:g} s is {n} output rows, more than "
+                          f"{MAX_ROWS}: choose a longer output interval (--dt-out)")
     times = np.minimum(t0 + dt_out * np.arange(n + 1), t_end)
     x = np.empty((n + 1, N_STATES))
     s = np.empty((n + 1, N_SIGNALS))
@@ -65,14 +70,10 @@ class ProfileFile:
 def read_profile(path) -> ProfileFile:
     """A profile from a ``.csv`` or ``.toml`` file (layouts in the module docstring)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read profile: {exc.strerror}") from exc
     if path.suffix.lower() == ".csv":
-        return ProfileFile(_profile_csv(path, text))
+        return ProfileFile(_profile_csv(path, read_text(path, "profile")))
     if path.suffix.lower() == ".toml":
-        return _profile_toml(path, text)
+        return _profile_toml(path, read_toml(path, "profile"))
     raise ConfigError(f"{path}: a profile is a .csv or .toml file")
 
 
@@ -81,6 +82,9 @@ def _profile_csv(path: Path, text: str) -> Profile:
     if not rows:
         raise ConfigError(f"{path}: empty profile")
     columns = [_column(path, c.strip()) for c in rows[0]]
+    twice = sorted({c for c in columns if columns.count(c) > 1})
+    if twice:
+        raise ConfigError(f"{path}: column {twice[0]!r} is given twice")
     if columns[0] != "t" or not set(INPUT_NAMES) <= set(columns):
         raise ConfigError(f"{path}: header needs 't [s]' first and all of {', '.join(INPUT_NAMES)}")
     segments = []
@@ -113,17 +117,16 @@ def _column(path: Path, header: str) -> str:
     return name
 
 
-def _profile_toml(path: Path, text: str) -> ProfileFile:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+def _profile_toml(path: Path, data: dict) -> ProfileFile:
     unknown = data.keys() - {"segment", "t_end", "initial"}
     if unknown:
         raise ConfigError(f"{path}: unknown key(s): {', '.join(sorted(unknown))}")
     segments = []
     ud = np.concatenate([np.zeros(N_INPUTS), D_NOMINAL])
-    for n, seg in enumerate(data.get("segment", []), start=1):
+    raw = data.get("segment", [])
+    if not isinstance(raw, list):
+        raise ConfigError(f"{path}: segment must be an array of tables ([[segment]])")
+    for n, seg in enumerate(raw, start=1):
         where = f"{path}: segment {n}"
         if not isinstance(seg, dict) or "t" not in seg:
             raise ConfigError(f"{where}: needs a start time t")
@@ -137,8 +140,9 @@ def _profile_toml(path: Path, text: str) -> ProfileFile:
                 ud[_INPUT_COLUMNS[key][1]] = value
         segments.append((float(seg["t"]), ud))
     t_end = data.get("t_end")
-    if t_end is not None and (isinstance(t_end, bool) or not isinstance(t_end, (int, float))):
-        raise ConfigError(f"{path}: t_end must be a number of seconds")
+    if t_end is not None and (isinstance(t_end, bool) or not isinstance(t_end, (int, float))
+                              or not math.isfinite(t_end) or t_end <= 0):
+        raise ConfigError(f"{path}: t_end must be a positive number of seconds, not {t_end!r}")
     initial = data.get("initial")
     if initial is not None and not isinstance(initial, str):
         raise ConfigError(f"{path}: initial must name an initial state")
