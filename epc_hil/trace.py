@@ -107,14 +107,24 @@ def error_measure(ref: Trace, test: Trace) -> ErrorMeasure:
     t = ref.t
     if len(t) < 2 or test.t[0] > t[0] or test.t[-1] < t[-1]:
         raise ConfigError("error measure: the test trace must cover the reference's time span")
+    e = {name: relative_rms(t, ref.y[:, j], test.t, test.y[:, j], OUTPUT_RANGE[name])
+         for j, name in enumerate(OUTPUT_NAMES)}
+    return ErrorMeasure(e, partial(e.values()))
+
+
+def relative_rms(t, y_ref, t_test, y_test, full_scale: float) -> float:
+    """e_kj of eqs. (83)-(84) for one output: the RMS of (y_ref - y) over the reference's
+    span, relative to the integral mean of |y_ref| (``full_scale`` where that is 0); ``y_test``
+    is interpolated linearly onto the reference's instants ``t``."""
     span = t[-1] - t[0]
-    e = {}
-    for j, name in enumerate(OUTPUT_NAMES):
-        y_ref = ref.y[:, j]
-        y = np.interp(t, test.t, test.y[:, j])
-        scale = np.trapezoid(np.abs(y_ref), t) / span or OUTPUT_RANGE[name]
-        e[name] = math.sqrt(np.trapezoid(((y_ref - y) / scale) ** 2, t) / span)
-    return ErrorMeasure(e, math.sqrt(sum(v * v for v in e.values())))
+    y = np.interp(t, t_test, y_test)
+    scale = np.trapezoid(np.abs(y_ref), t) / span or full_scale
+    return math.sqrt(np.trapezoid(((y_ref - y) / scale) ** 2, t) / span)
+
+
+def partial(errors) -> float:
+    """The partial error of a case, eq. (85): the root of the sum of its squared output errors."""
+    return math.sqrt(sum(v * v for v in errors))
 
 
 def total(partials) -> float:

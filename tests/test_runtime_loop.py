@@ -34,11 +34,11 @@ def duties(**md):
 class Bench:
     """The emulator and an ECU on one virtual channel, stepped together period by period."""
 
-    def __init__(self, channel, scenario=None, log=None):
+    def __init__(self, channel, scenario=None, log=None, params=None):
         self.events = []
         link = BusLink(lambda: can.Bus(interface="virtual", channel=channel),
                        lambda t, text: self.events.append(text))
-        stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
+        stepper = make_stepper("realtime", params or load_params(), initial_state("engaged"))
         self.emulator = Emulator(link, PlantCodec(MATRIX, seed=0), stepper, VirtualClock(PERIOD),
                                  scenario=scenario, frame_log=FrameLog(log) if log else None)
         self.ecu = EcuCodec(MATRIX)

@@ -55,16 +55,24 @@ def validate(names=None, period: float = 1e-3, rtol: float = 1e-8, references=No
             "passed": worst <= LIMIT}
 
 
+ERROR_HEAD = "".join(f"{n:>8s}" for n in OUTPUT_NAMES) + f"{'partial':>9s}"
+
+
+def error_columns(errors: dict, partial: float) -> str:
+    """One row's errors of the six outputs and its partial error in percent, Table 9's columns
+    ("-" for an output not measured)."""
+    return ("".join(f"{100 * errors[n]:8.3f}" if n in errors else f"{'-':>8s}" for n in OUTPUT_NAMES)
+            + f"{100 * partial:9.3f}")
+
+
 def table(result: dict) -> str:
     """The result laid out as the paper's Table 9 (errors in percent), run times beside it."""
-    head = (f"{'k':>2}  {'test case':16s}" + "".join(f"{n:>8s}" for n in OUTPUT_NAMES)
-            + f"{'partial':>9s}   {'reference':>10s} {'real-time':>10s}")
+    head = f"{'k':>2}  {'test case':16s}{ERROR_HEAD}   {'reference':>10s} {'real-time':>10s}"
     lines = [f"Errors (%) of the real-time solver against the reference (Radau, rtol "
              f"{result['rtol']:g}), eqs. (83)-(86), outputs every {result['period'] * 1e3:g} ms",
              head, "-" * len(head)]
     for k, (name, r) in enumerate(result["cases"].items(), start=1):
-        errors = "".join(f"{100 * r['errors'][n]:8.3f}" for n in OUTPUT_NAMES)
-        lines.append(f"{k:2d}  {name:16s}{errors}{100 * r['partial']:9.3f}   "
+        lines.append(f"{k:2d}  {name:16s}{error_columns(r['errors'], r['partial'])}   "
                      f"{r['reference_seconds']:9.2f}s {r['realtime_seconds']:9.3f}s")
     lines.append("-" * len(head))
     lines.append(f"{'total':18s}" + " " * 8 * len(OUTPUT_NAMES) + f"{100 * result['total']:9.3f}")
