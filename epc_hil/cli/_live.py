@@ -1,8 +1,8 @@
 """The live-view options that ``epc-hil run`` and ``epc-hil demo`` share: --stream, --stream-rate."""
 
-import argparse
 from contextlib import contextmanager
 
+from epc_hil.cli._options import rate
 from epc_hil.live.stream import DEFAULT_RATE, UdpStream
 
 
@@ -10,18 +10,8 @@ def add_live_arguments(parser) -> None:
     parser.add_argument("--stream", metavar="udp://HOST:PORT",
                         help="send the plant's states, duties, faults and the loop's figures as JSON "
                              "datagrams (PlotJuggler's UDP server, e.g. udp://127.0.0.1:9870)")
-    parser.add_argument("--stream-rate", type=_rate, default=DEFAULT_RATE, metavar="HZ",
+    parser.add_argument("--stream-rate", type=rate, default=DEFAULT_RATE, metavar="HZ",
                         help="datagrams per second of --stream (default: %(default)s)")
-
-
-def _rate(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not 0 < value <= 10_000:
-        raise argparse.ArgumentTypeError(f"must be a rate in (0, 10000] Hz: {text!r}")
-    return value
 
 
 class LiveViews:
