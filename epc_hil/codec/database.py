@@ -12,7 +12,7 @@ from pathlib import Path
 import cantools
 
 from epc_hil.codec.e2e import Protection
-from epc_hil.codec.layout import Field
+from epc_hil.codec.layout import Field, counts_within
 from epc_hil.errors import ConfigError
 from epc_hil.files import check_keys, read_toml
 from epc_hil.paths import DBC_DIR
@@ -34,12 +34,15 @@ STATUS_NAMES = (
 CONTROL_NAMES = ("request", "event_id")
 
 _SECTIONS = {"inputs": INPUT_NAMES, "signals": SIGNAL_NAMES, "status": STATUS_NAMES, "control": CONTROL_NAMES}
-_ENTRY_KEYS = {"message", "signal", "unit", "scale", "offset", "quantum", "noise"}
-_SENSOR_KEYS = {"quantum", "noise"}
+_ENTRY_KEYS = {"message", "signal", "unit", "scale", "offset"}
+_SECTION_KEYS = {"signals": {"quantum", "noise"}, "inputs": {"clamp"}}  # beyond _ENTRY_KEYS
 # The keys of each table; a key not listed is refused, with the file and the key.
 E2E_KEYS = {"counter", "crc", "data_id"}
 CODEC_KEYS = {"command_timeout"}
 J1939_KEYS = {"match_pgn", "addresses"}
+# What the plant accepts of every input: duty cycles in [0, 1] (the paper's IC3; the steppers
+# refuse anything else). A command signal must not decode outside it.
+INPUT_DOMAIN = (0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,12 @@ class Binding:
     bias: float
     quantum: float  # SI step of the sensor, 0 for none
     noise: float  # SI standard deviation, 0 for none
+    # Raw counts a received value is clamped into: the field's DBC range, cut down for a
+    # command to the counts inside INPUT_DOMAIN; and the SI range a command must end up in.
+    raw_lo: int
+    raw_hi: int
+    si_lo: float = -math.inf
+    si_hi: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -206,7 +215,7 @@ class _Loader:
     def binding(self, where: str, section: str, name: str, entry) -> Binding:
         if not isinstance(entry, dict) or "message" not in entry or "signal" not in entry:
             raise self.fail(where, "needs { message = ..., signal = ... }")
-        allowed = _ENTRY_KEYS if section == "signals" else _ENTRY_KEYS - _SENSOR_KEYS
+        allowed = _ENTRY_KEYS | _SECTION_KEYS.get(section, set())
         if extra := set(entry) - allowed:
             raise self.fail(where, f"unknown key {sorted(extra)[0]!r} (allowed: {', '.join(sorted(allowed))})")
         message = self.message(where, entry["message"])
@@ -224,8 +233,34 @@ class _Loader:
         if quantum < 0.0 or noise < 0.0:
             raise self.fail(where, "quantum and noise must not be negative")
         field = Field.from_signal(signal, message.length)
-        return Binding(name, message.name, field, scale / field.factor, (offset - field.offset) / field.factor,
-                       quantum, noise)
+        gain, bias = scale / field.factor, (offset - field.offset) / field.factor
+        if section != "inputs":
+            return Binding(name, message.name, field, gain, bias, quantum, noise, field.raw_lo, field.raw_hi)
+        raw_lo, raw_hi = self.input_range(where, name, entry, message, field, gain, bias)
+        return Binding(name, message.name, field, gain, bias, quantum, noise, raw_lo, raw_hi, *INPUT_DOMAIN)
+
+    def input_range(self, where: str, name: str, entry: dict, message, field: Field, gain: float,
+                    bias: float) -> tuple[int, int]:
+        """The raw counts a command signal is taken in. Every value its DBC range (the whole
+        field when the DBC gives none) decodes to must lie in INPUT_DOMAIN, or the mapping asks
+        for ``clamp = true``: then the counts outside it are clamped and counted as ``clamped``
+        like those outside the DBC range, instead of reaching the plant."""
+        clamp = entry.get("clamp", False)
+        if not isinstance(clamp, bool):
+            raise self.fail(where, f"clamp must be true or false, not {clamp!r}")
+        lo, hi = counts_within(*(si * gain + bias for si in INPUT_DOMAIN))
+        inside = max(field.raw_lo, lo), min(field.raw_hi, hi)
+        if inside == (field.raw_lo, field.raw_hi) or (clamp and inside[0] <= inside[1]):
+            return inside
+        dbc = sorted(raw * field.factor + field.offset for raw in (field.raw_lo, field.raw_hi))
+        si = sorted((raw - bias) / gain for raw in (field.raw_lo, field.raw_hi))
+        decodes = (f"{message.name}.{field.name} decodes to {dbc[0]:g}..{dbc[1]:g} {field.unit}".rstrip()
+                   + f" ({si[0]:g}..{si[1]:g} as {name}), outside the plant's "
+                   f"[{INPUT_DOMAIN[0]:g}, {INPUT_DOMAIN[1]:g}]")
+        if clamp:
+            raise self.fail(where, f"{decodes}, and none of its values lies inside")
+        raise self.fail(where, f"{decodes}: check scale and offset, give the signal that range in "
+                               f"{self.dbc_path}, or set clamp = true to clamp such values and count them")
 
     def number(self, where: str, entry: dict, key: str, default: float) -> float:
         value = entry.get(key, default)

@@ -46,9 +46,10 @@ class Inbox:
         self.message = message
         self.bindings = bindings
         self.big_endian = any(b.field.big_endian for b in bindings)
-        # raw = (word >> shift) & mask, two's complement if signed, clamped to [lo, hi]; si = (raw - bias) / gain
+        # raw = (word >> shift) & mask, two's complement if signed, clamped to [lo, hi]; si = (raw - bias) / gain,
+        # held in [si_lo, si_hi] against rounding (the loader made sure [lo, hi] decodes inside).
         self.plan = tuple((b.field.big_endian, b.field.shift, b.field.mask, b.field.signed,
-                           b.field.raw_lo, b.field.raw_hi, b.bias, b.gain) for b in bindings)
+                           b.raw_lo, b.raw_hi, b.bias, b.gain, b.si_lo, b.si_hi) for b in bindings)
         self.last_counter: int | None = None
         self.t_last: float | None = None  # arrival of the last frame applied
 
@@ -112,13 +113,13 @@ class Receiver:
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if box.big_endian else 0
         values, outcome = [], OK
-        for big, shift, mask, signed, lo, hi, bias, gain in box.plan:
+        for big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi in box.plan:
             raw = ((be if big else le) >> shift) & mask
             if signed and raw > mask >> 1:
                 raw -= mask + 1
             if raw < lo or raw > hi:
                 raw, outcome = min(max(raw, lo), hi), CLAMPED
-            values.append((raw - bias) / gain)
+            values.append(min(max((raw - bias) / gain, si_lo), si_hi))
         box.t_last = t
         self._count(outcome)
         return box, values
@@ -149,8 +150,8 @@ class Outbox:
         self.bindings = bindings
         self.big_endian = any(f.big_endian for f in message.fields)
         # x = si * gain + bias must lie in [lo - 1/2, hi + 1/2) to round into [lo, hi] raw counts.
-        self.plan = tuple((b.gain, b.bias, b.field.raw_lo - 0.5, b.field.raw_hi + 0.5, b.field.raw_lo,
-                           b.field.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum)
+        self.plan = tuple((b.gain, b.bias, b.raw_lo - 0.5, b.raw_hi + 0.5, b.raw_lo,
+                           b.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum)
                           for b in bindings)
         # Unmapped signals send their initial value; counter and CRC bits are overwritten on sealing.
         mapped = {b.field.name for b in bindings}

@@ -46,11 +46,8 @@ class Field:
         factor, offset = float(signal.scale), float(signal.offset)
         raw_lo, raw_hi = bits_lo, bits_hi
         if signal.minimum is not None and signal.maximum is not None and signal.minimum < signal.maximum:
-            a = (signal.minimum - offset) / factor
-            b = (signal.maximum - offset) / factor
-            a, b = min(a, b), max(a, b)
-            raw_lo = max(bits_lo, math.ceil(a - _SNAP))
-            raw_hi = min(bits_hi, math.floor(b + _SNAP))
+            a, b = counts_within((signal.minimum - offset) / factor, (signal.maximum - offset) / factor)
+            raw_lo, raw_hi = max(bits_lo, a), min(bits_hi, b)
         initial = min(max(int(signal.raw_initial or 0), raw_lo), raw_hi)
         return cls(signal.name, shift, (1 << signal.length) - 1, big_endian, signed,
                    factor, offset, raw_lo, raw_hi, initial, signal.unit or "")
@@ -58,6 +55,12 @@ class Field:
     def place(self, raw: int) -> int:
         """``raw`` placed in its payload integer (two's complement when signed)."""
         return (raw & self.mask) << self.shift
+
+
+def counts_within(a: float, b: float) -> tuple[int, int]:
+    """The first and last whole raw count between the raw values ``a`` and ``b`` (either order)."""
+    a, b = min(a, b), max(a, b)
+    return math.ceil(a - _SNAP), math.floor(b + _SNAP)
 
 
 def join(le: int, be: int, length: int) -> bytearray:
