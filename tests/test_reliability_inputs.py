@@ -171,3 +171,17 @@ def test_simulate_refuses_more_output_rows_than_it_can_hold(capsys):
 
 def test_run_reports_without_a_scenario_are_refused(capsys, tmp_path):
     one_line_error(capsys, ["run", "-i", "virtual", "--json", str(tmp_path / "v.json")], "--json", "--scenario")
+
+
+def test_ecu_without_a_bus_says_how_to_configure_one(monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    for name in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG"):
+        monkeypatch.delenv(name, raising=False)
+    one_line_error(capsys, ["ecu", "--setpoint", "5"], "no CAN bus configured")
+
+
+def test_a_bus_keyword_the_interface_does_not_name_is_said(capsys):
+    assert main(["run", "-i", "virtual", "-c", "kwargs", "--clock", "virtual", "--duration", "5ms",
+                 "--bus-kwargs", "rx_queue_sise=5"]) == 0
+    assert "--bus-kwargs rx_queue_sise: the virtual interface names no such parameter" in capsys.readouterr().err

@@ -3,10 +3,10 @@
 import signal
 import sys
 
-import can
 import numpy as np
 import can.cli
 
+from epc_hil.cli.run import STOP_SIGNALS
 from epc_hil.cli._options import finite, period, run_length, seconds, shift_count
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
@@ -15,7 +15,8 @@ from epc_hil.ecu.node import EcuNode
 from epc_hil.ecu.program import Step, load_profile, shifts
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.ecu.watch import WatchParams
-from epc_hil.errors import ConfigError, EpcHilError
+from epc_hil.errors import ConfigError
+from epc_hil.runtime.build import bus_opener, open_bus_once
 
 
 def add_subparser(subparsers) -> None:
@@ -59,22 +60,15 @@ def _program(args) -> tuple[list[Step], ShiftParams]:
     return [Step(0.0, args.setpoint * 1e-3)], ShiftParams()
 
 
-def _open_bus(args) -> can.BusABC:
-    try:
-        return can.cli.create_bus_from_namespace(args)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
-        raise EpcHilError(f"cannot open the CAN bus: {exc}") from None
-
-
 def _run(args) -> int:
     program, shift = _program(args)
     codec = EcuCodec(load(args.dbc, args.mapping))
     watch = WatchParams(t_timeout=args.sensor_timeout, t_startup=args.startup_timeout)
     ecu = ClutchEcu(program, EcuParams(shift=shift, watch=watch))
-    bus = _open_bus(args)
+    bus = open_bus_once(bus_opener(args))
     node = EcuNode(bus, ecu, codec)
     stopped = []
-    handlers = {s: signal.signal(s, lambda n, _f: stopped.append(n)) for s in (signal.SIGINT, signal.SIGTERM)}
+    handlers = {s: signal.signal(s, lambda n, _f: stopped.append(n)) for s in STOP_SIGNALS}
     printed = 0
 
     def report(node: EcuNode, t: float) -> None:

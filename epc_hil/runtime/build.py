@@ -2,8 +2,10 @@
 
 import argparse
 import importlib
+import inspect
 import sys
 from collections.abc import Callable
+from contextlib import contextmanager
 
 import can
 import can.cli
@@ -34,6 +36,8 @@ _NO_BUS = ("no CAN bus configured: give -i/--interface and -c/--channel (e.g. -i
 
 def bus_opener(namespace: argparse.Namespace) -> Callable[[], can.BusABC]:
     """Opens the bus the python-can options (-i/-c/-b, config file, environment) describe."""
+    _warn_unnamed_bus_kwargs(namespace)
+
     def open_bus() -> can.BusABC:
         try:
             return can.cli.create_bus_from_namespace(namespace)
@@ -42,14 +46,45 @@ def bus_opener(namespace: argparse.Namespace) -> Callable[[], can.BusABC]:
     return open_bus
 
 
-def open_link(open_bus: Callable[[], can.BusABC], report: Report) -> BusLink:
-    """The bus link; a bus that cannot be opened at the start is the user's configuration."""
+def _warn_unnamed_bus_kwargs(namespace: argparse.Namespace) -> None:
+    """Say which ``--bus-kwargs`` the interface names no parameter for: python-can passes them
+    on to interfaces that read extra keywords (pcan's FD timing), and drops them silently in
+    the others (``virtual``, ``socketcan``), so a misspelt one would go unnoticed."""
+    kwargs, interface = getattr(namespace, "bus_kwargs", None) or {}, getattr(namespace, "interface", None)
+    if not kwargs or interface not in can.interfaces.BACKENDS:
+        return
+    module, name = can.interfaces.BACKENDS[interface]
     try:
-        return BusLink(open_bus, report)
+        cls = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        return  # the bus opener says why it cannot be used
+    named = set(inspect.signature(cls.__init__).parameters) | set(inspect.signature(can.BusABC.__init__).parameters)
+    for key in sorted(set(kwargs) - named):
+        print(f"epc-hil: warning: --bus-kwargs {key}: the {interface} interface names no such "
+              "parameter and may ignore it", file=sys.stderr)
+
+
+@contextmanager
+def _bus_configuration():
+    """A bus that cannot be opened at the start is the user's configuration: one line."""
+    try:
+        yield
     except can.CanInterfaceNotImplementedError as exc:
         raise ConfigError(f"{_NO_BUS} ({exc})") from None
-    except (can.CanError, OSError, ValueError) as exc:
+    except (can.CanError, OSError, ValueError, ImportError) as exc:
         raise ConfigError(f"cannot open the CAN bus: {exc}") from None
+
+
+def open_link(open_bus: Callable[[], can.BusABC], report: Report) -> BusLink:
+    """The bus link, reopened by ``open_bus`` after a failure."""
+    with _bus_configuration():
+        return BusLink(open_bus, report)
+
+
+def open_bus_once(open_bus: Callable[[], can.BusABC]) -> can.BusABC:
+    """The bus itself, for a node that does not reconnect (the reference ECU)."""
+    with _bus_configuration():
+        return open_bus()
 
 
 def make_stepper(solver: str, params, x0) -> Stepper:

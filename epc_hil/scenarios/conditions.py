@@ -80,10 +80,25 @@ def _tokens(text: str) -> list[str]:
     return out
 
 
+def _groups(toks: list[str]) -> tuple[dict[int, int], set[int]]:
+    """For each "(" its ")" (by token index), and the groups holding a comparison or a keyword
+    at their own level; one pass, so that telling conditions from terms stays linear."""
+    close, logical, open_at = {}, set(), []
+    for j, tok in enumerate(toks):
+        if tok == "(":
+            open_at.append(j)
+        elif tok == ")" and open_at:
+            close[open_at.pop()] = j
+        elif open_at and (tok in _COMPARE or tok in ("and", "or", "not")):
+            logical.add(open_at[-1])
+    return close, logical
+
+
 class _Parser:
     def __init__(self, text: str, resolve: Callable[[str], Value]):
         self.toks, self.i, self.resolve, self.names = _tokens(text), 0, resolve, []
         self.depth = 0
+        self.close, self.logical = _groups(self.toks)
 
     def deeper(self):
         self.depth += 1
@@ -148,16 +163,16 @@ class _Parser:
         return self.comparison()
 
     def _parenthesised_condition(self) -> bool:
-        """Whether the "(" opening here encloses a condition rather than an arithmetic term."""
-        depth = 0
-        for tok in self.toks[self.i:]:
-            depth += tok == "("
-            depth -= tok == ")"
-            if depth == 0:
+        """Whether the "(" opening here encloses a condition rather than an arithmetic term:
+        a comparison or a keyword at its own level, or a group that is only another such
+        group (``((a < b))``)."""
+        i = self.i
+        while i not in self.logical:
+            inner = i + 1
+            if self.toks[inner:inner + 1] != ["("] or self.close.get(inner) != self.close.get(i, -1) - 1:
                 return False
-            if depth == 1 and (tok in _COMPARE or tok in ("and", "or", "not")):
-                return True
-        return False
+            i = inner
+        return True
 
     def comparison(self):
         left = self.sum()
