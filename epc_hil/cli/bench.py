@@ -12,6 +12,8 @@ from collections.abc import Callable
 
 import can.cli
 
+from epc_hil.cli import _options
+
 
 @dataclasses.dataclass(frozen=True)
 class Section:
@@ -136,8 +138,8 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--codec", action="store_true", help=SECTIONS["codec"].help)
     parser.add_argument("--loop-seconds", type=float, default=30.0, metavar="S",
                         help="length of each of the two --loop runs (default 30)")
-    parser.add_argument("--loop-period", type=float, default=1e-3, metavar="S",
-                        help="period of the --loop runs (default 0.001)")
+    parser.add_argument("--loop-period", type=_options.period, default=1e-3, metavar="S",
+                        help="period of the --loop runs, 0.5-10 ms (default 0.001)")
     parser.add_argument("--rt-priority", type=int, metavar="N",
                         help="run --loop's two runs under SCHED_FIFO at priority N (root or CAP_SYS_NICE)")
     can.cli.add_bus_arguments(parser, group_title="bus of --loop (default: python-can's virtual bus)")

@@ -10,6 +10,7 @@ import argparse
 import json
 import time
 
+from epc_hil.cli import _options
 from epc_hil.plant.cases import CASES
 from epc_hil.plant.state import OUTPUT_NAMES
 
@@ -94,8 +95,8 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     parser.add_argument("--case", action="append", choices=list(CASES), metavar="NAME",
                         help=f"run only this case (repeatable; default all: {', '.join(CASES)})")
-    parser.add_argument("--period", type=float, default=1e-3, metavar="S",
-                        help="I/O period of the real-time solver and output interval (default 0.001)")
+    parser.add_argument("--period", type=_options.period, default=1e-3, metavar="S",
+                        help="I/O period of the real-time solver and output interval, 0.5-10 ms (default 0.001)")
     parser.add_argument("--rtol", type=float, default=1e-8,
                         help="the reference's relative tolerance (default 1e-8)")
     parser.set_defaults(func=_run)
