@@ -144,3 +144,17 @@ def test_summary_prints_pass_and_fail_with_values():
 def test_a_run_stopped_early_fails_an_expectation_of_the_whole_run():
     v = watch(expectation(never="x_pst > 0.03"), travel(t_end=0.6))
     assert not v.passed and "the run ended (0.6000 s) before the window closed (1.0000 s)" in v.detail
+
+
+def test_margins_say_how_far_each_verdict_was_from_the_other():
+    # never: 21 mm - 20 mm at the closest sample; broken: its margin at the first violation
+    assert watch(expectation(never="x_pst > 0.021"), travel(peak=0.020)).margin == pytest.approx(0.001)
+    assert watch(expectation(never="x_pst > 0.021"), travel(peak=0.0245)).margin <= 0.0
+    # eventually: the time left before the deadline; 10 mm is reached at 0.3 s
+    v = watch(expectation(eventually="x_pst >= 0.010", within=0.5), travel())
+    assert v.passed and v.margin == pytest.approx(0.2)
+    # a missed deadline measures how late it came true, within the window
+    v = watch(expectation(eventually="x_pst >= 0.010", within=0.1), travel())
+    assert not v.passed and v.margin == pytest.approx(-0.2)
+    v = watch(expectation(eventually="x_pst > 0.030", within=0.1), travel())
+    assert not v.passed and v.margin is None

@@ -99,6 +99,18 @@ def _codec_text(r: dict) -> str:
     return report(r)
 
 
+def _campaign(args: argparse.Namespace) -> dict:
+    from epc_hil.campaigns import bench as campaign_bench
+
+    return campaign_bench.measure(args.campaign_runs, args.jobs)
+
+
+def _campaign_text(r: dict) -> str:
+    from epc_hil.campaigns.bench import report
+
+    return report(r)
+
+
 SECTIONS = {
     "plant": Section("--plant", "the real-time solver: real-time factor, cost of one advance, start-up",
                      _plant, _plant_text),
@@ -108,6 +120,8 @@ SECTIONS = {
                     "lateness, execution time, overruns, round trip", _loop, _loop_text),
     "codec": Section("--codec", "the CAN codec's work in one 1 ms period: a command in, the frames due out",
                      _codec, _codec_text),
+    "campaign": Section("--campaign", "campaign runs per second at 1 and N workers, the speed-up, and the "
+                        "closed-loop real-time factor of one run", _campaign, _campaign_text),
 }
 
 
@@ -136,6 +150,10 @@ def add_subparser(subparsers) -> None:
                         help=SECTIONS["soak"].help)
     parser.add_argument("--loop", action="store_true", help=SECTIONS["loop"].help)
     parser.add_argument("--codec", action="store_true", help=SECTIONS["codec"].help)
+    parser.add_argument("--campaign", action="store_true", help=SECTIONS["campaign"].help)
+    parser.add_argument("--campaign-runs", type=int, default=16, metavar="N",
+                        help="runs of --campaign at each worker count (default 16)")
+    parser.add_argument("--jobs", type=int, metavar="N", help="workers of --campaign (default: the CPU count)")
     parser.add_argument("--loop-seconds", type=float, default=30.0, metavar="S",
                         help="length of each of the two --loop runs (default 30)")
     parser.add_argument("--loop-period", type=_options.period, default=1e-3, metavar="S",

@@ -214,7 +214,7 @@ def _commands(r: _Reader, data, duration):
             if name in row:
                 u[i] = r.number(row, name, where, lo=0.0)
                 if u[i] > 1.0:
-                    r.fail(f"{where}{name}", f"{u[i]!r} is not a duty cycle in [0, 1]")
+                    r.fail(f"{where}{name}", f"{float(u[i])!r} is not a duty cycle in [0, 1]")
         steps.append((at, u))
         previous = at
     return tuple(steps)

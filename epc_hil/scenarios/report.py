@@ -58,9 +58,13 @@ def to_json(outcome: Outcome) -> dict:
         "t_end": outcome.t_end,
         "error": outcome.error,
         "events": [{**asdict(r), "params": dict(r.params)} for r in outcome.records],
-        "expectations": [{**asdict(v), "values": {k: _number(x) for k, x in v.values.items()}}
-                         for v in outcome.verdicts],
+        "expectations": [verdict_json(v) for v in outcome.verdicts],
     }
+
+
+def verdict_json(v: Verdict) -> dict:
+    return {**asdict(v), "values": {k: _number(x) for k, x in v.values.items()},
+            "margin": None if v.margin is None else _number(v.margin)}
 
 
 def write_json(outcomes: list[Outcome], path) -> None:

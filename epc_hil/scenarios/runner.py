@@ -37,7 +37,11 @@ def offline_stepper(params, solver: str = "realtime"):
 
 def check(path, p, messages: frozenset[str]) -> Scenario:
     """Load and validate a file completely, against the plant's parameters ``p`` and the bus."""
-    scenario = load_scenario(path)
+    return check_scenario(load_scenario(path), p, messages)
+
+
+def check_scenario(scenario: Scenario, p, messages: frozenset[str]) -> Scenario:
+    """Validate what a parsed file's faults would do to the plant's parameters ``p`` and the bus."""
     check_faults(scenario, FaultContext(d=D_NOMINAL.copy(), p=p.copy(), p_base=p, messages=messages))
     return scenario
 

@@ -18,6 +18,11 @@ class Verdict:
     t: float | None  # the instant that decided it (None: no sample decided it)
     values: dict[str, float] = field(default_factory=dict)
     detail: str = ""
+    # How far from the other verdict: for always and never, the condition's margin at the
+    # closest sample (its units; <= 0 where it failed); for eventually, the time left before
+    # the deadline when it came true (s; negative: that late, within the window). None where
+    # no sample measured it.
+    margin: float | None = None
 
 
 class Monitor:
@@ -40,13 +45,14 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
         self.closest: tuple[float, float, dict] | None = None  # (margin, t, values)
         self.became_true: tuple[float, dict] | None = None
         self.last: tuple[float, dict] | None = None
+        self.overdue: float | None = None  # the deadline an eventually missed
 
     def _values(self, sample: Sample) -> dict[str, float]:
         return {n: read(sample) for n, read in self.readers.items()}
 
-    def _decide(self, passed: bool, t, values, detail: str):
+    def _decide(self, passed: bool, t, values, detail: str, margin: float | None = None):
         e = self.exp
-        self.verdict = Verdict(e.name, e.kind, e.condition.text, passed, t, values or {}, detail)
+        self.verdict = Verdict(e.name, e.kind, e.condition.text, passed, t, values or {}, detail, margin)
 
     def _window(self, anchor: float | None) -> tuple[float, float] | None:
         if self.exp.after is not None and anchor is None:
@@ -56,11 +62,17 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
 
     def feed(self, sample: Sample, anchor: float | None) -> None:
         window = self._window(anchor)
-        if self.verdict is not None or window is None:
+        if window is None:
             return
         opens, closes = window
         t = sample.t
         if t < opens - _EPS or t > closes + _EPS:
+            return
+        if self.verdict is not None:
+            # A missed deadline still measures how late the condition came true: the
+            # failure's margin (negative, s).
+            if self.overdue is not None and self.exp.condition.holds(sample):
+                self.verdict.margin, self.overdue = self.overdue - t, None
             return
         holds, margin = self.exp.condition.evaluate(sample)
         self.samples += 1
@@ -71,11 +83,11 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
         kind = self.exp.kind
         if kind in ("always", "never"):
             violated = holds if kind == "never" else not holds
+            margin = -margin if kind == "never" else margin
             if violated:
                 verb = "true" if kind == "never" else "false"
-                self._decide(False, t, self._values(sample), f"{verb} at {t:.4f} s")
+                self._decide(False, t, self._values(sample), f"{verb} at {t:.4f} s", margin)
                 return
-            margin = -margin if kind == "never" else margin
             if self.closest is None or margin < self.closest[0]:
                 self.closest = (margin, t, self._values(sample))
             return
@@ -83,10 +95,14 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
             if holds and t <= opens + self.exp.within + _EPS:
                 self.became_true = (t, self._values(sample))
                 if not self.exp.hold:
-                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin(opens)}")
+                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after "
+                                 f"{self._origin(opens)}", opens + self.exp.within - t)
             elif t > opens + self.exp.within + _EPS:
+                self.overdue = opens + self.exp.within
                 self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else self._values(sample),
                              f"still false at the deadline, {self.exp.within:g} s after {self._origin(opens)}")
+                if holds:
+                    self.verdict.margin, self.overdue = self.overdue - t, None
             else:
                 self.last = (t, self._values(sample))
         elif not holds:
@@ -115,10 +131,12 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
             self._decide(False, t_end, None, f"the run ended ({t_end:.4f} s) before the window closed ({closes:.4f} s)")
         elif self.exp.kind == "eventually":
             t, values = self.became_true
-            self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin(opens)}, and held")
+            self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after {self._origin(opens)}, and held",
+                         opens + self.exp.within - t)
         else:
             _, t, values = self.closest
             end = min(closes, t_end)
             self._decide(True, t, values,
-                         f"held from {opens:.4f} s to {end:.4f} s ({self.samples} samples), closest at {t:.4f} s")
+                         f"held from {opens:.4f} s to {end:.4f} s ({self.samples} samples), closest at {t:.4f} s",
+                         self.closest[0])
         return self.verdict

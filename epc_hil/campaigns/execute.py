@@ -1,0 +1,224 @@
+"""A campaign's runs: one run as a task, and the fan-out of the tasks over an executor.
+
+Both executors are ``concurrent.futures.Executor``: a local process pool, or the one a Dask
+``Client`` gives (``Client.get_executor()``), so there is one code path. A run is an
+independent task with everything it needs in its ``RunSpec``; a run that raises is an error
+result, a worker that dies takes only its run with it (a process pool breaks as a whole, so
+the runs it had in flight are run again one by one in a fresh process to find the one that
+killed it), and an interrupted campaign returns what had finished.
+"""
+
+import functools
+import multiprocessing
+import os
+import signal
+import time
+from collections import deque
+from concurrent.futures import FIRST_COMPLETED, BrokenExecutor, Executor, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from epc_hil.campaigns.format import RunSpec
+from epc_hil.codec.database import load
+from epc_hil.errors import ConfigError
+from epc_hil.plant.params import load_params
+from epc_hil.plant.state import D_NOMINAL, N_INPUTS
+from epc_hil.scenarios.format import parse_scenario
+from epc_hil.scenarios.report import Outcome, verdict_json
+from epc_hil.scenarios.runner import offline_stepper, run_scenario
+
+
+@dataclass
+class RunResult:
+    """What a run gave; everything but ``cpu_s`` and ``wall_s`` is the same wherever it ran."""
+
+    run_id: str
+    scenario: str
+    path: str
+    values: dict
+    status: str  # "passed", "failed" (an expectation, or the plant left its domain), "error"
+    error: str | None = None  # why it stopped early, crashed or was lost
+    t_end: float | None = None  # s of simulated time reached
+    events: int = 0  # fault events
+    verdicts: list[dict] = field(default_factory=list)  # as the scenario report has them
+    figures: dict[str, float] = field(default_factory=dict)  # eventually: s from the window's opening
+    cpu_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "passed"
+
+
+@functools.cache
+def _base_params():
+    return load_params()
+
+
+@functools.cache
+def _matrix():
+    return load()
+
+
+def run_one(spec: RunSpec, on_event=None) -> Outcome:
+    """Run one spec on the virtual clock, as ``epc-hil scenarios run`` runs a file."""
+    params = _base_params().replace(**spec.params) if spec.params else _base_params()
+    return run_scenario(parse_scenario(spec.data, Path(spec.path)), offline_stepper(params), _matrix(),
+                        on_event=on_event)
+
+
+def execute(spec: RunSpec) -> RunResult:
+    """The task of one run: its result, or an error result if it raised."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    try:
+        outcome = run_one(spec)
+        result = RunResult(spec.run_id, spec.scenario, spec.path, spec.values,
+                           "passed" if outcome.passed else "failed", outcome.error, outcome.t_end,
+                           len(outcome.records), [verdict_json(v) for v in outcome.verdicts],
+                           figures(outcome))
+    except Exception as exc:  # a run's bug is that run's result, not the campaign's end
+        result = lost(spec, f"the run raised {type(exc).__name__}: {exc}")
+    result.cpu_s, result.wall_s = time.process_time() - cpu, time.perf_counter() - wall
+    return result
+
+
+def figures(outcome: Outcome) -> dict[str, float]:
+    """The key figures of a run: for each ``eventually`` that came true in time, how long it
+    took from the window's opening (a disengagement time, say)."""
+    return {x.name: x.within - v.margin for x, v in zip(outcome.scenario.expectations, outcome.verdicts)
+            if x.kind == "eventually" and v.margin is not None}
+
+
+def lost(spec: RunSpec, why: str) -> RunResult:
+    return RunResult(spec.run_id, spec.scenario, spec.path, spec.values, "error", why)
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) the plant's code once, before fanning out, so
+    that the workers load the cache instead of each compiling it."""
+    stepper = offline_stepper(_base_params())
+    stepper.advance(np.zeros(N_INPUTS), D_NOMINAL.copy(), 1e-3)
+    _matrix()
+
+
+def _ignore_interrupt() -> None:
+    # Ctrl-C reaches the whole process group: the parent stops the campaign, the workers
+    # finish the run they have.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def process_pool(jobs: int) -> ProcessPoolExecutor:
+    """A pool of ``jobs`` processes forked from this one, which has the compiled code loaded."""
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    return ProcessPoolExecutor(jobs, mp_context=context, initializer=_ignore_interrupt)
+
+
+def default_jobs() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+@dataclass
+class Fanout:
+    """The results of a campaign's runs, keyed by run id, and whether it was interrupted."""
+
+    results: dict[str, RunResult]
+    interrupted: bool = False
+
+
+def run_all(specs, executor: Executor, fresh, on_result=None, task=execute, in_flight=None) -> Fanout:
+    """Run every spec as a task on ``executor``; ``on_result(result)`` sees each as it comes.
+
+    At most ``in_flight`` tasks are submitted at a time (default: all), so that a broken
+    process pool has lost only those; ``fresh()`` makes a new executor after a break. (Dask's
+    executor does not break: it reschedules a dead worker's task and gives up with an
+    exception after a few deaths.)
+    """
+    queue, out = deque(specs), Fanout({})
+    running: dict = {}
+    limit = in_flight or len(queue) or 1
+
+    def record(result: RunResult):
+        out.results[result.run_id] = result
+        if on_result is not None:
+            on_result(result)
+
+    try:
+        while queue or running:
+            while queue and len(running) < limit:
+                spec = queue.popleft()
+                running[executor.submit(task, spec)] = spec
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            broken = []
+            for future in done:
+                spec = running.pop(future)
+                try:
+                    record(future.result())
+                except BrokenExecutor:
+                    broken.append(spec)
+                except Exception as exc:  # Dask's KilledWorker, a result that did not unpickle
+                    record(lost(spec, f"the worker was lost: {type(exc).__name__}: {exc}"))
+            if broken:
+                # The pool is gone with everything it had: find the run that killed it.
+                broken.extend(running.values())
+                running.clear()
+                executor.shutdown(wait=False)
+                for spec in sorted(broken, key=lambda s: s.run_id):
+                    record(_alone(spec, task))
+                executor = fresh()
+    except KeyboardInterrupt:
+        out.interrupted = True
+        for future in running:
+            future.cancel()
+        for future, spec in running.items():
+            if not future.cancelled():
+                try:
+                    record(future.result())
+                except BaseException:
+                    pass
+    finally:
+        for future in running:
+            future.cancel()
+        executor.shutdown(wait=False)
+    return out
+
+
+def _alone(spec: RunSpec, task) -> RunResult:
+    with process_pool(1) as pool:
+        try:
+            return pool.submit(task, spec).result()
+        except BrokenExecutor:
+            return lost(spec, "the worker process died during the run")
+
+
+class DaskExecutor:
+    """A Dask client's executor, on a ``LocalCluster`` (``address`` "local") or a running
+    scheduler; ``close()`` lets go of both."""
+
+    def __init__(self, address: str, jobs: int):
+        try:
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise ConfigError("--dask needs Dask: pip install 'epc-hil[cluster]'") from None
+        self.cluster = None
+        if address == "local":
+            self.cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                                        dashboard_address=None)
+            self.client = Client(self.cluster)
+        else:
+            try:
+                self.client = Client(address, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise ConfigError(f"--dask {address}: cannot reach the scheduler: {exc}") from None
+        self.executor = self.client.get_executor(pure=False)
+
+    @property
+    def workers(self) -> int:
+        return sum(self.client.nthreads().values())
+
+    def close(self) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()

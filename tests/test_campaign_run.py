@@ -1,0 +1,166 @@
+"""Campaign runs: failing, crashing and killed runs in the report; the same JSON from any
+executor and worker count, a Dask LocalCluster included; the single run a summary names
+repeats from the command line."""
+
+import json
+import os
+
+import pytest
+
+from epc_hil.campaigns import execute, report
+from epc_hil.campaigns.format import parse_campaign
+from epc_hil.cli import main
+from epc_hil.paths import SCENARIOS_DIR
+
+CAMPAIGN = SCENARIOS_DIR / "campaigns" / "test.toml"
+
+
+@pytest.fixture(scope="module")
+def campaign():
+    """Scripted scenarios (fast); the low supply at 6 bar lets the chamber pass 5 bar: those runs fail."""
+    return parse_campaign({
+        "name": "small", "description": "d", "scenarios": ["../supply-pressure-low.toml", "../worn-clutch.toml"],
+        "sampling": "lhs", "samples": 4, "seed": 2,
+        "vary": [{"key": "start.disturbances.U_sup", "range": [16.0, 32.0]},
+                 {"key": "start.disturbances.p_sup", "values": [9.5e5]}]}, CAMPAIGN)
+
+
+@pytest.fixture(scope="module")
+def failing():
+    return parse_campaign({
+        "name": "failing", "description": "d", "scenarios": ["../supply-pressure-low.toml"],
+        "vary": [{"key": "events[low].to", "values": [5e5, 6e5]}]}, CAMPAIGN)
+
+
+def pool_of(jobs):
+    return execute.process_pool(jobs), lambda: execute.process_pool(jobs)
+
+
+def run(c, jobs=2, **kw):
+    out = execute.run_all(c.runs, *pool_of(jobs), in_flight=2 * jobs, **kw)
+    return [out.results[k] for k in sorted(out.results)], out
+
+
+def json_bytes(c, results, tmp_path, name):
+    path = tmp_path / name
+    report.write_json(c, results, len(results) == len(c.runs), path)
+    return path.read_bytes()
+
+
+def test_a_failing_run_is_a_failed_run_with_its_verdicts(failing):
+    execute.warm()
+    results, _ = run(failing)
+    assert [r.status for r in results] == ["passed", "failed"]
+    failed = results[1]
+    assert [v["passed"] for v in failed.verdicts] == [False, False]
+    assert failed.verdicts[1]["margin"] < 0  # the chamber went past 5.01 bar
+    t = report.tally(results)["supply-pressure-low"]
+    assert (t.passed, t.failed, t.errors) == (1, 1, 0) and not t.ok(1.0) and t.ok(0.5)
+    assert t.expectations["the chamber never exceeds the supply"].worst.run_id == failed.run_id
+
+
+def crash_on_second(run_one):
+    def crashing(spec, **kw):
+        if spec.run_id.endswith("/001"):
+            raise RuntimeError("boom")
+        return run_one(spec, **kw)
+    return crashing
+
+
+def die_on_second(run_one):
+    def dying(spec, **kw):
+        if spec.run_id.endswith("/001"):
+            os._exit(3)
+        return run_one(spec, **kw)
+    return dying
+
+
+@pytest.mark.parametrize("fault, why", [(crash_on_second, "the run raised RuntimeError: boom"),
+                                        (die_on_second, "the worker process died during the run")])
+def test_a_crashing_run_or_a_dying_worker_is_one_error_in_the_report_and_the_others_run(
+        campaign, fault, why, tmp_path, monkeypatch):
+    # The pool's workers are forked after the patch, so they run the faulty run_one.
+    monkeypatch.setattr(execute, "run_one", fault(execute.run_one))
+    results, _ = run(campaign)
+    assert len(results) == len(campaign.runs) == 8
+    errors = [r for r in results if r.status == "error"]
+    assert [r.run_id for r in errors] == ["supply-pressure-low/001", "worn-clutch/001"]
+    assert all(r.error == why for r in errors)
+    assert all(r.verdicts for r in results if r.status != "error")
+    lines = report.summary_lines(campaign, results, True)
+    assert any(f"ERROR supply-pressure-low/001: {why}" in line for line in lines)
+    assert lines[-1].endswith("FAILED")
+    junit = (tmp_path / "j.xml")
+    report.write_junit(campaign, results, junit)
+    text = junit.read_text()
+    assert text.count("<testcase ") == 8 and text.count("<error ") == 2
+
+
+def test_an_interrupted_campaign_returns_the_runs_that_finished(campaign, tmp_path):
+    seen = []
+
+    def stop_after_three(result):
+        seen.append(result)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    results, out = run(campaign, jobs=1, on_result=stop_after_three)
+    assert out.interrupted and 3 <= len(results) < len(campaign.runs)
+    data = json.loads(json_bytes(campaign, results, tmp_path, "partial.json"))
+    assert data["complete"] is False and data["passed"] is False and len(data["runs"]) == len(results)
+
+
+@pytest.mark.slow
+def test_the_json_report_is_byte_identical_across_worker_counts_and_on_dask(campaign, tmp_path):
+    from dask import distributed  # the cluster extra, part of the test extra
+    one = json_bytes(campaign, run(campaign, jobs=1)[0], tmp_path, "1.json")
+    two = json_bytes(campaign, run(campaign, jobs=2)[0], tmp_path, "2.json")
+    dask = execute.DaskExecutor("local", 2)
+    try:
+        assert isinstance(dask.client.cluster, distributed.LocalCluster) and dask.workers == 2
+        out = execute.run_all(campaign.runs, dask.executor, lambda: dask.executor, in_flight=4)
+    finally:
+        dask.close()
+    on_dask = json_bytes(campaign, [out.results[k] for k in sorted(out.results)], tmp_path, "dask.json")
+    assert one == two == on_dask
+    data = json.loads(one)
+    assert "cpu_s" not in one.decode() and "wall_s" not in one.decode()
+    assert [r["id"] for r in data["runs"]] == sorted(r.run_id for r in campaign.runs)
+
+
+def test_the_command_line_runs_a_campaign_and_repeats_the_single_run_its_summary_names(tmp_path, capsys):
+    path = SCENARIOS_DIR / "campaigns" / "supply-spread.toml"
+    text = path.read_text().replace('"../nominal/gear-shift.toml"', f'"{SCENARIOS_DIR / "supply-pressure-low.toml"}"')
+    text = text.replace("steps = 5", "steps = 2").replace("steps = 4", "steps = 2").replace(
+        "values = [0.10, 0.14, 0.20]", "values = [0.14]")
+    small = tmp_path / "c.toml"
+    small.write_text(text)
+    status = main(["campaign", str(small), "--jobs", "2", "--json", str(tmp_path / "c.json"),
+                   "--junit", str(tmp_path / "c.xml")])
+    out = capsys.readouterr()
+    assert status == 0 and "4 of 4 runs passed" in out.out
+    assert "4/4 runs" in out.err  # the progress bar
+    command = next(line.strip() for line in out.out.splitlines() if line.strip().startswith("epc-hil campaign"))
+    run_id = command.split("--run ")[1]
+    assert main(command.split()[1:]) == 0
+    single = capsys.readouterr().out
+    campaign_run = next(r for r in json.loads((tmp_path / "c.json").read_text())["runs"] if r["id"] == run_id)
+    for v in campaign_run["expectations"]:
+        assert f"PASS  {v['name']}: {v['detail']}" in single
+
+
+def test_the_command_line_refuses_a_bad_campaign_before_running(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\ndescription = "y"\nscenarios = ["nothing.toml"]\n')
+    assert main(["campaign", str(bad), "--json", str(tmp_path / "out.json")]) == 1
+    assert f"{bad}: scenarios[0]: 'nothing.toml' names no file" in capsys.readouterr().err
+    assert not (tmp_path / "out.json").exists()
+
+
+def test_the_nominal_gear_change_that_campaigns_vary_passes_on_the_nominal_plant():
+    from epc_hil.plant.params import load_params
+    from epc_hil.scenarios.format import load_scenario
+    from epc_hil.scenarios.runner import offline_stepper, run_scenario
+
+    outcome = run_scenario(load_scenario(SCENARIOS_DIR / "nominal" / "gear-shift.toml"), offline_stepper(load_params()))
+    assert outcome.passed and all(v.margin > 0 for v in outcome.verdicts)
