@@ -43,8 +43,8 @@ FOREIGN_MAPPING = """
 [codec]
 command_timeout = 0.1
 
-[e2e]
-CLUTCH_CMD = { counter = "Cmd_Alive", crc = "Cmd_Chk", data_id = 0x0100 }
+[e2e]  # CRC-8/SAE-J1850 over data ID low, high byte and the payload; counter 0..15
+CLUTCH_CMD = { profile = "custom", counter = "Cmd_Alive", crc = "Cmd_Chk", data_id = 0x0100, data_id_mode = "both", polynomial = 0x1D, init = 0xFF, xorout = 0xFF, counter_max = 15, max_delta_counter = 1 }
 
 [inputs]
 md_sl = { message = "CLUTCH_CMD", signal = "Duty_LoadSmall", unit = "%", scale = 100.0 }

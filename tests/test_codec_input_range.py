@@ -16,10 +16,10 @@ from epc_hil.runtime.loop import Emulator
 
 MD_SL = ' SG_ MD_SL : 16|12@1+ (0.025,0) [0|100] "%" EPC'
 MD_SL_MAPPING = 'md_sl = { message = "EPC_ValveCmd", signal = "MD_SL", unit = "%", scale = 100.0 }'
-# The frame of `cansend vcan0 0CFF1003#0100FF0F00000000`: counter 0, a valid CRC, MD_SL raw
+# The frame of `cansend vcan0 0CFF1003#7D00FF0F00000000`: counter 0, a valid P01 CRC, MD_SL raw
 # 4095 (102.375 % at 0.025 %/bit), the other duties 0.
 FULL_SCALE = can.Message(arbitration_id=0x0CFF1003, is_extended_id=True,
-                         data=bytes.fromhex("0100FF0F00000000"))
+                         data=bytes.fromhex("7D00FF0F00000000"))
 
 # Matrices real DBCs have: a duty signal with no range, a range above 100 %, a signed signal,
 # an offset signal, and a mapping with scale 1 on a % signal.
@@ -94,9 +94,8 @@ def test_with_clamp_every_raw_value_decodes_inside_0_1_and_those_outside_count_a
     seen_clamped = 0
     for counter, raw in enumerate(range(0, 4096, 7)):
         data = bytearray(8)
-        data[1] = counter % 16
         data[2], data[3] = raw & 0xFF, raw >> 8
-        data[0] = e2e.crc(data)
+        e2e.seal(data, counter % 15)
         plant.receive(can.Message(arbitration_id=0x0CFF1003, is_extended_id=True, data=data), 0.0)
         duty = plant.command(0.0)[0][0]
         assert 0.0 <= duty <= 1.0

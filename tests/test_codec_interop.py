@@ -98,9 +98,9 @@ def test_frames_encoded_by_cantools_are_accepted_by_the_codec():
     plant = PlantCodec()
     e2e = plant.matrix.messages["EPC_ValveCmd"].e2e
     for counter in range(20):
-        data = bytearray(valve.encode({"ValveCmd_CRC": 0, "ValveCmd_Counter": counter % 16, "MD_SL": 12.5,
+        data = bytearray(valve.encode({"ValveCmd_CRC": 0, "ValveCmd_Counter": counter % 15, "MD_SL": 12.5,
                                        "MD_BL": 0, "MD_SE": 0, "MD_BE": 87.5}))
-        data[0] = e2e.crc(data)
+        e2e.seal(data, counter % 15)
         plant.receive(can.Message(arbitration_id=valve.frame_id, is_extended_id=True, data=data), counter * 0.005)
     assert plant.counts["ok"] == 20
     np.testing.assert_allclose(plant.command(0.1)[0], [0.125, 0, 0, 0.875])

@@ -1,5 +1,6 @@
 import pytest
 
+from epc_hil.cli import main
 from epc_hil.codec.database import DEFAULT_DBC, DEFAULT_MAPPING, load
 from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.errors import ConfigError
@@ -118,3 +119,81 @@ def test_pgn_matching_refuses_a_dbc_where_two_messages_share_a_pgn(tmp_path):
     dbc.write_text(text.replace("BO_ 2365530252 EPC_Chamber", second + "BO_ 2365530252 EPC_Chamber", 1))
     with pytest.raises(ConfigError, match="EPC_ValveCmd and EPC_ValveCmd2 share PGN 0xFF10"):
         load(dbc, DEFAULT_MAPPING)
+
+
+CHAMBER_E2E = 'EPC_Chamber = { profile = "P01", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0xFF20 }'
+STATUS_E2E = 'EPC_Status = { profile = "P01", counter = "Status_Counter", crc = "Status_CRC", data_id = 0xFF2E }'
+
+
+@pytest.mark.parametrize("old, new, words", [
+    ('profile = "P01", counter = "Chamber_Counter"', 'profile = "P03", counter = "Chamber_Counter"',
+     ["[e2e] EPC_Chamber.profile", "'P03'", "P01, P02, P05, P11, custom"]),
+    ('profile = "P01", counter = "Chamber_Counter"', 'counter = "Chamber_Counter"', ["[e2e] EPC_Chamber", "profile"]),
+    ("data_id = 0xFF20 }", "data_id = 0x10000 }", ["[e2e] EPC_Chamber.data_id", "0x0..0xFFFF", "65536"]),
+    ("data_id = 0xFF20 }", 'data_id = 0xFF20, data_id_mode = "nibble" }', ["[e2e] EPC_Chamber.data_id", "0xFFF"]),
+    ("data_id = 0xFF20 }", 'data_id = 0x20, data_id_mode = "high" }',
+     ["[e2e] EPC_Chamber.data_id_mode", "'high'", "both, alt, low, nibble"]),
+    ("data_id = 0xFF20 }", "data_id = 0xFF20, max_delta = 2 }",
+     ["[e2e] EPC_Chamber", "'max_delta'", "P01", "max_delta_counter_init"]),
+    ("data_id = 0xFF20 }", "data_id = 0xFF20, max_delta_counter_init = 15 }",
+     ["[e2e] EPC_Chamber.max_delta_counter_init", "0..14"]),
+    ('profile = "P01", counter = "Chamber_Counter"', 'profile = "P05", counter = "Chamber_Counter"',
+     ["[e2e] EPC_Chamber.crc", "two whole bytes"]),
+    ('profile = "P01", counter = "Chamber_Counter"', 'profile = "P11", counter = "Chamber_Counter"', None),
+    ("data_id = 0xFF20 }", 'data_id = 0xFF20, max_delta_counter_init = 2, sync_counter_init = 3 }', None),
+    ('profile = "P01", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0xFF20 }',
+     'profile = "P11", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0x123, data_id_mode = "alt" }',
+     ["[e2e] EPC_Chamber.data_id_mode", "P11", "both, nibble"]),
+    ('profile = "P01", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0xFF20 }',
+     'profile = "P02", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id_list = [1, 2, 3] }',
+     ["[e2e] EPC_Chamber.data_id_list", "16 integers"]),
+    ('profile = "P01", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0xFF20 }',
+     'profile = "custom", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 1, data_id_mode = "both", '
+     'init = 0, xorout = 0, counter_max = 15 }', ["[e2e] EPC_Chamber.polynomial", "missing"]),
+    ('profile = "P01", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 0xFF20 }',
+     'profile = "custom", counter = "Chamber_Counter", crc = "Chamber_CRC", data_id = 1, data_id_mode = "both", '
+     'polynomial = 0x2F, init = 0, xorout = 0, counter_max = 31 }',
+     ["[e2e] EPC_Chamber.counter", "EPC_Chamber.Chamber_Counter", "4 bit(s)", "too short", "0..31", "needs 5"]),
+])
+def test_an_e2e_entry_that_does_not_fit_is_refused_naming_the_key_and_what_is_allowed(tmp_path, old, new, words):
+    if words is None:  # a well-formed variant: it loads
+        assert load(DEFAULT_DBC, mapping_with(tmp_path, CHAMBER_E2E, CHAMBER_E2E.replace(old, new))) is not None
+        return
+    message = load_error(tmp_path, CHAMBER_E2E, CHAMBER_E2E.replace(old, new))
+    assert "\n" not in message
+    for word in words:
+        assert word in message, message
+
+
+def test_nibble_mode_is_refused_where_another_signal_holds_the_nibble(tmp_path):
+    message = load_error(tmp_path, STATUS_E2E, STATUS_E2E.replace("data_id = 0xFF2E", 'data_id = 0x2E, data_id_mode = "nibble"'))
+    assert "[e2e] EPC_Status.data_id_mode" in message and "bits 12..15" in message and "RunState" in message
+
+
+def test_a_counter_signal_too_short_for_the_profiles_range_is_refused(tmp_path):
+    dbc = tmp_path / "short_counter.dbc"
+    text = DEFAULT_DBC.read_text()
+    assert " SG_ Chamber_Counter : 8|4@1+ (1,0) [0|14]" in text
+    dbc.write_text(text.replace(" SG_ Chamber_Counter : 8|4@1+ (1,0) [0|14]", " SG_ Chamber_Counter : 8|3@1+ (1,0) [0|7]"))
+    with pytest.raises(ConfigError) as info:
+        load(dbc, DEFAULT_MAPPING)
+    message = str(info.value)
+    for word in (str(DEFAULT_MAPPING), "[e2e] EPC_Chamber.counter", "3 bit(s)", "too short", "P01", "0..14", "needs 4"):
+        assert word in message, message
+
+
+def test_the_default_matrix_is_profile_1_with_data_id_mode_both_and_the_pgn_as_data_id():
+    matrix = load()
+    for m in matrix.messages.values():
+        assert (m.e2e.profile, m.e2e.data_id, m.e2e.modulus) == ("P01", m.pgn, 15)
+        assert m.e2e.mode == 0 and m.e2e.check.max_delta == 1  # E2E_P01_DATAID_BOTH, MaxDeltaCounterInit 1
+
+
+@pytest.mark.parametrize("command", [["run"], ["ecu", "--setpoint", "10"]])
+def test_a_bad_e2e_entry_stops_the_emulator_and_the_ecu_before_their_bus_opens(tmp_path, capsys, command):
+    path = mapping_with(tmp_path, CHAMBER_E2E, CHAMBER_E2E.replace('"P01"', '"P4"'))
+    # The bus named would not open: the mapping's error comes first, in one line.
+    assert main([*command, "-i", "socketcan", "-c", "no-such-can9", "--mapping", str(path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{path}: [e2e] EPC_Chamber.profile: unknown profile 'P4'" in err
+    assert "cannot open the CAN bus" not in err

@@ -24,11 +24,11 @@ def command(ecu, duties=DUTIES, t=0.0) -> can.Message:
 
 
 def resealed(frame: can.Message, e2e, **changes) -> can.Message:
-    """``frame`` with payload bytes changed and a valid CRC again."""
+    """``frame`` with payload bytes changed and sealed again (a valid CRC for its counter)."""
     data = bytearray(frame.data)
     for index, value in changes.items():
         data[int(index[1:])] = value
-    data[e2e.crc_byte] = e2e.crc(data)
+    e2e.seal(data, e2e.counter(data))
     return can.Message(arbitration_id=frame.arbitration_id, is_extended_id=True, data=data)
 
 
@@ -52,8 +52,9 @@ def test_no_command_yet_means_valves_off_without_a_timeout_event(pair):
 @pytest.mark.parametrize("spoil, outcome", [
     (lambda f, e2e: can.Message(arbitration_id=f.arbitration_id, data=bytes([f.data[0] ^ 0x01]) + f.data[1:]), "crc_error"),
     (lambda f, e2e: can.Message(arbitration_id=f.arbitration_id, data=f.data[:7]), "wrong_length"),
-    (lambda f, e2e: resealed(f, e2e, b1=f.data[1] - 1 & 0x0F), "counter_repeated"),
-    (lambda f, e2e: resealed(f, e2e, b1=f.data[1] + 1 & 0x0F), "counter_skipped"),
+    (lambda f, e2e: resealed(f, e2e, b1=f.data[1] - 1), "counter_repeated"),
+    # 5 ms after the last frame: MaxDeltaCounterInit 1, one run of the check, a jump of 2 allowed
+    (lambda f, e2e: resealed(f, e2e, b1=f.data[1] + 2), "counter_skipped"),
 ])
 def test_each_protection_error_is_counted_by_kind_and_the_last_valid_command_holds(pair, spoil, outcome):
     plant, ecu = pair
@@ -67,14 +68,34 @@ def test_each_protection_error_is_counted_by_kind_and_the_last_valid_command_hol
     assert plant.t_command == 0.0
 
 
-def test_after_a_skipped_counter_the_next_frame_in_sequence_is_accepted(pair):
+def test_a_frame_lost_on_the_way_costs_nothing_its_successor_is_applied_as_some_lost(pair):
     plant, ecu = pair
     plant.receive(command(ecu), 0.0)
     command(ecu)  # lost on the way
     plant.receive(command(ecu, np.ones(4)), 0.010)
     plant.receive(command(ecu, np.ones(4)), 0.015)
-    assert plant.counts["counter_skipped"] == 1 and plant.counts["ok"] == 2
+    assert plant.counts["counter_some_lost"] == 1 and plant.counts["ok"] == 2 and plant.protection_errors == 0
     np.testing.assert_allclose(plant.command(0.015)[0], np.ones(4))
+
+
+def test_frames_lost_over_a_gap_are_explained_by_the_cycles_without_frames(pair):
+    plant, ecu = pair
+    plant.receive(command(ecu), 0.0)
+    for _ in range(6):
+        command(ecu)  # 30 ms of frames lost: six cycles without a frame widen the allowed jump
+    plant.receive(command(ecu, np.ones(4)), 0.035)
+    assert plant.counts["counter_some_lost"] == 1 and plant.protection_errors == 0
+
+
+def test_a_counter_jump_the_time_does_not_explain_is_refused_until_the_sequence_comes_back(pair):
+    plant, ecu = pair
+    e2e = plant.matrix.messages["EPC_ValveCmd"].e2e
+    plant.receive(command(ecu), 0.0)  # counter 0: the reference
+    jumped = [resealed(command(ecu, np.ones(4)), e2e, b1=7 + k) for k in range(3)]  # 7, 8, 9 at 5 ms each
+    for k, frame in enumerate(jumped):
+        plant.receive(frame, 0.005 * (k + 1))
+    # No sync counter (SyncCounterInit 0): the reference stays 0, the allowed jump widens by one per run.
+    assert plant.counts["counter_skipped"] == 3 and plant.t_command == 0.0
 
 
 def test_out_of_range_duty_is_clamped_counted_and_applied(pair):
@@ -166,8 +187,8 @@ def test_sensor_frames_go_out_at_their_cycle_times_with_advancing_counters(pair)
         "0xcff208c": 20, "0x10ff218c": 10, "0x10ff228c": 10, "0x18ff238c": 1, "0x18ff2e8c": 1, "0x18ff2f8c": 1}
     e2e = plant.matrix.messages["EPC_Chamber"].e2e
     chamber = by_id[0x0CFF208C]
-    assert [e2e.counter(f.data) for f in chamber] == [k % 16 for k in range(20)]
-    assert all(f.data[e2e.crc_byte] == e2e.crc(f.data) for f in chamber)
+    assert [e2e.counter(f.data) for f in chamber] == [k % 15 for k in range(20)]  # profile 1: 14 wraps to 0
+    assert all(e2e.valid(f.data) for f in chamber)
 
 
 def test_late_calls_send_each_frame_once_instead_of_bursting(pair):
@@ -217,7 +238,7 @@ def test_bus_fault_hooks_freeze_skip_corrupt_and_silence_a_message(pair):
     counts, _ = run_with({"EPC_Chamber": {"counter": "freeze"}})
     assert counts["counter_repeated"] == 6
     counts, _ = run_with({"EPC_Chamber": {"counter": "skip"}})
-    assert counts["counter_skipped"] == 6
+    assert counts["counter_some_lost"] == 6  # every other value: a lost frame each, within MaxDeltaCounterInit
     counts, _ = run_with({"EPC_Currents": {"corrupt_crc": True}})
     assert counts["crc_error"] == 3
     _, names = run_with({"EPC_Chamber": {"enabled": False}})

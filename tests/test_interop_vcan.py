@@ -1,8 +1,9 @@
 """Interoperability on a real SocketCAN vcan0 with no project code on the ECU's side.
 
 Debian's ``cansend`` plays the ECU with valve command frames whose alive counter and CRC this
-test computes itself, from the DBC's comment alone (CRC-8 SAE J1850 over the data ID's low and
-high byte, then bytes 1..7). ``candump -L`` records what the emulator answers, and the
+test computes itself, from the DBC's comment alone: AUTOSAR E2E profile 1, data ID mode both
+(CRC-8 SAE J1850 chained as E2E_P01Protect does, over the data ID's low and high byte, then
+bytes 1..7), counter 0..14. ``candump -L`` records what the emulator answers, and the
 ``cantools decode`` command turns that log into physical values, which must be right.
 Each cansend is a process of its own, slow inside User-Mode Linux: the emulator is given a
 mapping whose command timeout is long enough for that, and the timing asked is loose.
@@ -16,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from j1850 import crc8_j1850
+from j1850 import crc8_j1850, p01_crc
 
 ROOT = Path(__file__).resolve().parents[1]
 DBC = ROOT / "dbc" / "epc.dbc"
@@ -30,16 +31,17 @@ DUTY_PER_BIT = 0.025  # % per bit of MD_SL .. MD_BE
 def valve_command(counter: int, sl=0.0, bl=0.0, se=0.0, be=0.0) -> str:
     """A cansend frame ``ID#DATA``: duties in %, 12 bits each from bit 16, Intel order."""
     raw = [round(md / DUTY_PER_BIT) for md in (sl, bl, se, be)]
-    bits = (counter & 0xF) << 8
+    bits = (counter % 15) << 8
     for k, r in enumerate(raw):
         bits |= r << (16 + 12 * k)
     payload = bytearray(bits.to_bytes(8, "little"))
-    payload[0] = crc8_j1850(VALVE_CMD_DATA_ID.to_bytes(2, "little") + bytes(payload[1:]))
+    payload[0] = p01_crc(VALVE_CMD_DATA_ID, bytes(payload))
     return f"{VALVE_CMD_ID:08X}#{payload.hex().upper()}"
 
 
-def test_own_crc_matches_the_dbc_comments_check_value():
+def test_own_crc_matches_the_catalogue_and_the_profile_1_example():
     assert crc8_j1850(b"123456789") == 0x4B  # the catalogued check value of CRC-8/SAE-J1850
+    assert p01_crc(0x123, bytes(8)) == 0xCC  # the E2E Protocol Specification's profile 1 example
 
 
 @pytest.fixture
@@ -64,7 +66,7 @@ def _drive(channel: str, seconds: float, counter: int, **duties) -> int:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         subprocess.run(["cansend", channel, valve_command(counter, **duties)], check=True, timeout=10)
-        counter = (counter + 1) % 16
+        counter = (counter + 1) % 15
         time.sleep(0.02)
     return counter
 
@@ -121,9 +123,9 @@ def test_cansend_commands_move_the_piston_and_candump_frames_decode_to_physical_
     chamber = re.findall(rf"(?m)^\(\S+\) \S+ {CHAMBER_ID:08X}#([0-9A-F]{{16}})$", log)
     assert len(chamber) > 100
     for data in map(bytes.fromhex, chamber):  # the emulator's own protection, checked by ours
-        assert data[0] == crc8_j1850(CHAMBER_DATA_ID.to_bytes(2, "little") + data[1:]), data.hex()
+        assert data[0] == p01_crc(CHAMBER_DATA_ID, data), data.hex()
     counters = [data[1] & 0xF for data in map(bytes.fromhex, chamber)]
-    assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:]))
+    assert max(counters) == 14 and all((b - a) % 15 == 1 for a, b in zip(counters, counters[1:]))
     commands = [v for _, name, v in frames if name == "EPC_ValveCmd"]
     assert commands and max(c["MD_BL"] for c in commands) == 100.0  # cantools reads our frames too
     rest, loaded, vented = (last("EPC_Chamber", marks[k]) for k in ("load", "exhaust", "end"))

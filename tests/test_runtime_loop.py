@@ -133,9 +133,11 @@ def test_a_frame_with_a_wrong_crc_is_counted_as_a_protection_error_and_not_appli
     bench.run(0.1, duties())
     summary = bench.emulator.summary()
     assert summary["frames_in"][CRC_ERROR] == 1
-    # The good frame after it skips the counter value the bad one used: counted as well.
-    assert summary["protection_errors"] == 2
-    assert bench.ecu.status["protection_errors"] == 2
+    # The good frame after it skips the counter value the bad one used: a lost frame, within
+    # MaxDeltaCounterInit, so counted but applied and no protection error.
+    assert summary["frames_in"]["counter_some_lost"] == 1
+    assert summary["protection_errors"] == 1
+    assert bench.ecu.status["protection_errors"] == 1
 
 
 def test_the_status_frames_carry_simulated_time_run_state_and_real_time_factor(bench):

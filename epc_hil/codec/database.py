@@ -11,7 +11,7 @@ from pathlib import Path
 
 import cantools
 
-from epc_hil.codec.e2e import Protection
+from epc_hil.codec.e2e import DATA_ID_MODES, PROFILES, CheckParams, Custom, CustomCrc, Layout, Protection, Standard
 from epc_hil.codec.layout import Field, counts_within
 from epc_hil.errors import ConfigError
 from epc_hil.files import check_keys, read_toml
@@ -37,12 +37,20 @@ _SECTIONS = {"inputs": INPUT_NAMES, "signals": SIGNAL_NAMES, "status": STATUS_NA
 _ENTRY_KEYS = {"message", "signal", "unit", "scale", "offset"}
 _SECTION_KEYS = {"signals": {"quantum", "noise"}, "inputs": {"clamp"}}  # beyond _ENTRY_KEYS
 # The keys of each table; a key not listed is refused, with the file and the key.
-E2E_KEYS = {"counter", "crc", "data_id"}
+_LEGACY_CHECK_KEYS = {"max_delta_counter_init", "max_no_new_or_repeated_data", "sync_counter_init"}
+E2E_KEYS = {profile: {"profile", "crc", "counter", *keys} for profile, keys in (  # by profile
+    ("P01", {"data_id", "data_id_mode", *_LEGACY_CHECK_KEYS}),
+    ("P02", {"data_id_list", *_LEGACY_CHECK_KEYS}),
+    ("P05", {"data_id", "max_delta_counter"}),
+    ("P11", {"data_id", "data_id_mode", "max_delta_counter"}),
+    ("custom", {"data_id", "data_id_mode", "polynomial", "init", "xorout", "counter_max", "max_delta_counter"}),
+)}
 CODEC_KEYS = {"command_timeout"}
 J1939_KEYS = {"match_pgn", "addresses"}
 # What the plant accepts of every input: duty cycles in [0, 1] (the paper's IC3; the steppers
 # refuse anything else). A command signal must not decode outside it.
 INPUT_DOMAIN = (0.0, 1.0)
+_COUNTER_RANGE = {"P01": 15, "P02": 16, "P05": 256, "P11": 15}  # counter values of each profile
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,31 @@ def j1939_pgn(can_id: int) -> tuple[int, int | None]:
     if (pgn >> 8) & 0xFF < 240:  # PDU1: the PS byte is a destination address
         return pgn & 0x3FF00, pgn & 0xFF
     return pgn, None
+
+
+def _bits(signal) -> set[int]:
+    """The payload bits of a cantools signal, numbered 8 * byte + bit (bit 0 least significant)."""
+    if signal.byte_order == "little_endian":
+        return set(range(signal.start, signal.start + signal.length))
+    bits, at = set(), signal.start  # Motorola: from the MSB down, on to the next byte's bit 7
+    for _ in range(signal.length):
+        bits.add(at)
+        at = at + 15 if at % 8 == 0 else at - 1
+    return bits
+
+
+def _byte_field(signal) -> tuple[int, int, int] | None:
+    """(first byte, bit in it, width) of a signal that fills whole bytes little-endian, or lies
+    within one byte; None otherwise."""
+    bits = sorted(_bits(signal))
+    lo = bits[0]
+    if bits != list(range(lo, lo + len(bits))):
+        return None
+    if len(bits) <= 8 and lo // 8 == bits[-1] // 8:
+        return lo // 8, lo % 8, len(bits)
+    if lo % 8 == 0 and len(bits) % 8 == 0 and (signal.byte_order == "little_endian"):
+        return lo // 8, 0, len(bits)
+    return None
 
 
 def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = None) -> Matrix:
@@ -270,24 +303,108 @@ class _Loader:
 
     def protection(self, name: str, entry) -> Protection:
         where = f"[e2e] {name}"
-        if not isinstance(entry, dict) or not {"counter", "crc", "data_id"} <= set(entry):
-            raise self.fail(where, "needs { counter = ..., crc = ..., data_id = ... }")
-        check_keys(entry, E2E_KEYS, f"{self.path}: {where}")
+        if not isinstance(entry, dict) or not {"profile", "counter", "crc"} <= set(entry):
+            raise self.fail(where, f"needs {{ profile = ..., counter = ..., crc = ... }} (profiles: {', '.join(PROFILES)})")
+        profile = entry["profile"]
+        if profile not in PROFILES:
+            raise self.fail(f"{where}.profile", f"unknown profile {profile!r} (allowed: {', '.join(PROFILES)})")
+        check_keys(entry, E2E_KEYS[profile], f"{self.path}: {where} (profile {profile})")
         message = self.message(where, name)
         crc = self.signal(where, message, entry["crc"])
         counter = self.signal(where, message, entry["counter"])
-        if crc.length != 8 or crc.is_signed or crc.start % 8 != (7 if crc.byte_order == "big_endian" else 0):
-            raise self.fail(where, f"CRC signal {message.name}.{crc.name} must be one whole unsigned byte")
-        # Within one byte, a Motorola field sits at the same bits as an Intel one ending at its start.
-        shift = counter.start - counter.length + 1 if counter.byte_order == "big_endian" else counter.start
-        if counter.is_signed or shift < 0 or shift // 8 != (shift + counter.length - 1) // 8:
-            raise self.fail(where, f"counter signal {message.name}.{counter.name} must be unsigned and within one byte")
-        data_id = entry["data_id"]
-        if isinstance(data_id, bool) or not isinstance(data_id, int) or not 0 <= data_id <= 0xFFFF:
-            raise self.fail(where, f"data_id must be an integer 0..0xFFFF, not {data_id!r}")
+        wide_crc = profile == "P05"
+        crc_at = _byte_field(crc)
+        if crc_at is None or crc_at[1] != 0 or crc_at[2] != (16 if wide_crc else 8) or crc.is_signed \
+                or (wide_crc and crc.byte_order != "little_endian"):
+            shape = "two whole bytes, unsigned, little-endian" if wide_crc else "one whole unsigned byte"
+            raise self.fail(f"{where}.crc", f"CRC signal {message.name}.{crc.name} must be {shape}")
+        k = crc_at[0]
+        if profile == "P02" and k != 0:
+            raise self.fail(f"{where}.crc", f"P02 has its CRC in byte 0, not in byte {k} ({message.name}.{crc.name})")
+        mode = self.choice(where, entry, profile)
+        modulus = self.counter_modulus(where, entry, profile)
+        at = _byte_field(counter)
+        need = (modulus - 1).bit_length()
+        if counter.is_signed or at is None:
+            raise self.fail(f"{where}.counter", f"counter signal {message.name}.{counter.name} must be unsigned "
+                                                "and within one byte")
+        if at[2] < need:
+            raise self.fail(f"{where}.counter", f"counter signal {message.name}.{counter.name} has {at[2]} bit(s), "
+                                                f"too short for {profile}'s counter 0..{modulus - 1} (needs {need})")
+        if profile != "custom":
+            header = (k + 2, 0, 8) if profile == "P05" else (k + 1, 0, 4)
+            if at != header:
+                raise self.fail(f"{where}.counter", f"{profile} has its counter in bits {8 * header[0]}.."
+                                                    f"{8 * header[0] + header[2] - 1}; {message.name}.{counter.name} "
+                                                    f"is {at[2]} bit(s) from bit {8 * at[0] + at[1]}")
         self.carried[(message.name, counter.name)] = "[e2e] counter"
         self.carried[(message.name, crc.name)] = "[e2e] CRC"
-        return Protection(data_id, crc.start // 8, shift // 8, shift % 8, counter.length)
+        if mode == "nibble":
+            self.nibble_free(where, message, 8 * (k + 1) + 4, {crc.name, counter.name})
+        layout = Layout(k, *at)
+        legacy = profile in ("P01", "P02")
+        if legacy:
+            check = CheckParams(
+                max_delta=self.count(where, entry, "max_delta_counter_init", 1, 0, 14), legacy=True,
+                max_no_new_or_repeated=self.count(where, entry, "max_no_new_or_repeated_data", 14, 0, 14),
+                sync_counter=self.count(where, entry, "sync_counter_init", 0, 0, 14))
+        else:
+            check = CheckParams(max_delta=self.count(where, entry, "max_delta_counter", 2, 1, modulus - 1))
+        if profile == "P02":
+            return Standard(profile, layout, modulus, check, self.data_id_list(where, entry))
+        if mode == "none":
+            data_id = 0
+        else:
+            top = {"low": 0xFF, "nibble": 0x0FFF}.get(mode, 0xFFFF)
+            data_id = self.count(where, entry, "data_id", None, 0, top)
+        if profile != "custom":
+            return Standard(profile, layout, modulus, check, data_id, DATA_ID_MODES.get(profile, {}).get(mode))
+        crc_spec = CustomCrc(*(self.count(where, entry, key, None, 0, 0xFF) for key in ("polynomial", "init", "xorout")),
+                             data_id_bytes=DATA_ID_MODES["custom"][mode])
+        return Custom(profile, layout, modulus, check, data_id, crc_spec)
+
+    def count(self, where: str, entry: dict, key: str, default: int | None, lo: int, hi: int) -> int:
+        """An integer key of an [e2e] entry within [lo, hi] (required when ``default`` is None)."""
+        if key not in entry and default is not None:
+            return default
+        value = entry.get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            shown = "missing" if value is None else f"not {value!r}"
+            raise self.fail(f"{where}.{key}", f"must be an integer 0x{lo:X}..0x{hi:X} ({lo}..{hi}), {shown}")
+        return value
+
+    def choice(self, where: str, entry: dict, profile: str) -> str | None:
+        modes = DATA_ID_MODES.get(profile)
+        if modes is None:
+            return None
+        if profile == "custom" and "data_id_mode" not in entry:
+            raise self.fail(f"{where}.data_id_mode", f"missing (allowed: {', '.join(modes)})")
+        mode = entry.get("data_id_mode", "both")
+        if mode not in modes:
+            raise self.fail(f"{where}.data_id_mode", f"{profile} has no data ID mode {mode!r} (allowed: {', '.join(modes)})")
+        if mode == "none" and "data_id" in entry:
+            raise self.fail(f"{where}.data_id", "data_id_mode none takes no data_id")
+        return mode
+
+    def counter_modulus(self, where: str, entry: dict, profile: str) -> int:
+        if profile == "custom":
+            return self.count(where, entry, "counter_max", None, 1, 255) + 1
+        return _COUNTER_RANGE[profile]
+
+    def data_id_list(self, where: str, entry: dict) -> bytes:
+        ids = entry.get("data_id_list")
+        if not isinstance(ids, list) or len(ids) != 16 or \
+                any(isinstance(i, bool) or not isinstance(i, int) or not 0 <= i <= 0xFF for i in ids):
+            raise self.fail(f"{where}.data_id_list", f"must be 16 integers 0..255, one per counter value, not {ids!r}")
+        return bytes(ids)
+
+    def nibble_free(self, where: str, message, first_bit: int, own: set[str]) -> None:
+        """Data ID mode nibble writes the data ID's high nibble there: no signal may lie in it."""
+        nibble = set(range(first_bit, first_bit + 4))
+        for s in message.signals:
+            if s.name not in own and nibble & _bits(s):
+                raise self.fail(f"{where}.data_id_mode", f"nibble mode sends the data ID's high nibble in bits "
+                                                         f"{first_bit}..{first_bit + 3}, where {message.name}.{s.name} lies")
 
     def choices(self, bindings) -> dict[str, dict[int, str]]:
         found = {}

@@ -16,7 +16,8 @@ import can
 import numpy as np
 
 from epc_hil.codec.database import Binding, Matrix, Message, j1939_pgn
-from epc_hil.codec.e2e import COUNTER_OK, COUNTER_REPEATED, COUNTER_SKIPPED
+from epc_hil.codec.e2e import (COUNTER_OK, COUNTER_REPEATED, COUNTER_SKIPPED, COUNTER_SOME_LOST, COUNTER_SYNC,
+                               Check)
 from epc_hil.codec.layout import join
 from epc_hil.errors import EpcHilError
 
@@ -27,10 +28,11 @@ UNKNOWN_ID = "unknown_id"
 NOT_FOR_US = "not_for_us"  # a frame of the matrix this side does not listen to
 NOT_DATA = "not_data"  # remote and error frames
 WRONG_LENGTH = "wrong_length"
-CRC_ERROR = "crc_error"
+CRC_ERROR = "crc_error"  # CRC, or a counter or data ID nibble the profile does not allow
 OUTCOMES = (OK, CLAMPED, UNKNOWN_ID, NOT_FOR_US, NOT_DATA, WRONG_LENGTH, CRC_ERROR,
-            COUNTER_REPEATED, COUNTER_SKIPPED)
+            COUNTER_REPEATED, COUNTER_SKIPPED, COUNTER_SOME_LOST, COUNTER_SYNC)
 PROTECTION_ERRORS = (WRONG_LENGTH, CRC_ERROR, COUNTER_REPEATED, COUNTER_SKIPPED)
+_APPLIED = (COUNTER_OK, COUNTER_SOME_LOST)  # counter outcomes whose frame is applied
 
 # A frame is due when simulated time is within this of its slot (float drift of k * period).
 _SLOT_EPS = 1e-7  # s
@@ -40,7 +42,7 @@ J1939_GLOBAL = 0xFF
 
 
 class Inbox:
-    """A message one side listens to: its mapped bindings and its alive-counter history."""
+    """A message one side listens to: its mapped bindings and its E2E check state."""
 
     def __init__(self, message: Message, bindings: tuple[Binding, ...]):
         self.message = message
@@ -50,7 +52,7 @@ class Inbox:
         # held in [si_lo, si_hi] against rounding (the loader made sure [lo, hi] decodes inside).
         self.plan = tuple((b.field.big_endian, b.field.shift, b.field.mask, b.field.signed,
                            b.raw_lo, b.raw_hi, b.bias, b.gain, b.si_lo, b.si_hi) for b in bindings)
-        self.last_counter: int | None = None
+        self.check = Check(message.e2e, message.cycle_time) if message.e2e is not None else None
         self.t_last: float | None = None  # arrival of the last frame applied
 
 
@@ -103,26 +105,36 @@ class Receiver:
             return self._count(WRONG_LENGTH)
         e2e = box.message.e2e
         if e2e is not None:
-            if data[e2e.crc_byte] != e2e.crc(data):
+            box.check.arrived(t)
+            if not e2e.valid(data):
                 return self._count(CRC_ERROR)
-            counter = e2e.counter(data)
-            verdict = e2e.check_counter(counter, box.last_counter)
-            box.last_counter = counter  # resynchronise on whatever came, so one loss costs one frame
-            if verdict != COUNTER_OK:
+            verdict = box.check.judge(e2e.counter(data))
+            if verdict not in _APPLIED:
                 return self._count(verdict)
+            outcome = verdict
+        else:
+            outcome = OK
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if box.big_endian else 0
-        values, outcome = [], OK
+        values = []
         for big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi in box.plan:
             raw = ((be if big else le) >> shift) & mask
             if signed and raw > mask >> 1:
                 raw -= mask + 1
             if raw < lo or raw > hi:
-                raw, outcome = min(max(raw, lo), hi), CLAMPED
+                raw = min(max(raw, lo), hi)
+                outcome = CLAMPED if outcome == OK else outcome  # frames lost say more than a clamp
             values.append(min(max((raw - bias) / gain, si_lo), si_hi))
         box.t_last = t
         self._count(outcome)
         return box, values
+
+    def reset(self) -> None:
+        """Forget what was received, as a power cycle would (the counts stay)."""
+        for box in self.inboxes.values():
+            box.t_last = None
+            if box.check is not None:
+                box.check.reset()
 
     def _count(self, outcome: str) -> None:
         self.counts[outcome] += 1

@@ -163,7 +163,6 @@ class PlantCodec(Node):
         """
         self._u[:] = 0.0
         self._timed_out = True
-        for box in self.receiver.inboxes.values():
-            box.last_counter = box.t_last = None
+        self.receiver.reset()
         self.transmitter.reset()
         self.requests.clear()
