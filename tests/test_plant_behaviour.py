@@ -156,3 +156,33 @@ def test_friction_holds_the_piston_through_a_short_vent_pulse_and_mu_zero_does_n
 def test_weaker_load_curve_lets_the_piston_travel_out(params):
     stepper = _hold(params, INITIAL_STATES["disengaged"], [0, 0, 0, 0], 0.2, {P.LOAD_SCALE: 0.5})
     assert stepper.x[X_PST] > 0.018
+
+
+@pytest.mark.parametrize("stepper", ["reference", "realtime"])
+def test_an_open_load_valve_vents_the_chamber_into_a_supply_below_it(params, stepper):
+    """Reverse flow: the chamber follows a 3 bar supply down; with it off (A6) it keeps 4 bar."""
+    from epc_hil.solver.realtime import RealTimeStepper
+    make = ReferenceStepper if stepper == "reference" else RealTimeStepper
+    d = D_NOMINAL.copy()
+    d[1] = 3.0e5
+    ends = {}
+    for reverse in (1.0, 0.0):
+        s = make(params.replace(reverse_flow=reverse), INITIAL_STATES["disengaged"])
+        for _ in range(1500):
+            s.advance(np.array([0.0, 1.0, 0.0, 0.0]), d, 1e-3)
+        ends[reverse] = (s.x[P_CH], s.signals([0.0, 1.0, 0.0, 0.0], d)[11])
+    assert ends[1.0][0] == pytest.approx(3.0e5, abs=500.0)
+    assert ends[0.0][0] > 3.9e5 and ends[0.0][1] == 0.0
+
+
+def test_an_open_exhaust_valve_lets_ambient_air_into_a_chamber_below_it(params):
+    """Below ambient the exhaust valve flows backwards and brings ambient air at T_amb."""
+    x0 = INITIAL_STATES["engaged"].copy()
+    x0[M_CH], x0[P_CH] = 0.5 * x0[M_CH], 0.5e5
+    s = ReferenceStepper(params, x0)
+    u = np.array([0.0, 0.0, 0.0, 1.0])
+    s.advance(u, D_NOMINAL, 0.01)
+    assert s.signals(u, D_NOMINAL)[13] < 0.0  # r_be: into the chamber
+    s.advance(u, D_NOMINAL, 1.0)
+    assert s.x[P_CH] == pytest.approx(1.0e5, rel=1e-3)
+    assert s.x[M_CH] > x0[M_CH]

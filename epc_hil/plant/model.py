@@ -94,6 +94,19 @@ def orifice_flow(p_in, T_in, p_out, A, alpha, kappa, R_gas, P_lin):
 
 
 @jit
+def two_way_flow(p_a, T_a, p_b, T_b, A, alpha, p):
+    """Mass flow from side a to side b, negative from b to a if reverse flow is on.
+
+    The same orifice law (eq. 28) in either direction, the upstream side's pressure and
+    temperature setting it. With ``p[REVERSE_FLOW]`` = 0 only a to b passes (A6).
+    """
+    kappa, R_gas, P_lin = p[P.KAPPA], p[P.R_GAS], p[P.P_LIN]
+    if p_a >= p_b or p[P.REVERSE_FLOW] == 0.0:
+        return orifice_flow(p_a, T_a, p_b, A, alpha, kappa, R_gas, P_lin)
+    return -orifice_flow(p_b, T_b, p_a, A, alpha, kappa, R_gas, P_lin)
+
+
+@jit
 def load_force(x_pst, load_x, load_F, scale):
     """Clutch disc-spring centre characteristic (Fig. 3): the table, held flat beyond its ends."""
     # Bisection by hand: numba's np.interp on a scalar costs about 0.5 us, 40 times this.
@@ -135,19 +148,19 @@ def chamber_temperature(m_ch, p_ch, x_pst, p):
 
 @jit
 def valve_flow(k, x, d, p, T_ch):
-    """Mass flow through valve k (eq. 50): supply to chamber for sl, bl; chamber to ambient for se, be."""
+    """Mass flow through valve k (eq. 50), positive in its working direction: supply to
+    chamber for sl, bl; chamber to ambient for se, be. Negative where it flows back."""
     b = P.VALVE_BASE + k * P.N_VALVE_P
     A = flow_area(x[3 * k + X], p[b + P.X_LIM1], p[b + P.D])
     if k < 2:
-        return orifice_flow(d[P_SUP], d[T_SUP], x[P_CH], A, p[b + P.ALPHA],
-                            p[P.KAPPA], p[P.R_GAS], p[P.P_LIN])
-    return orifice_flow(x[P_CH], T_ch, d[P_AMB], A, p[b + P.ALPHA], p[P.KAPPA], p[P.R_GAS], p[P.P_LIN])
+        return two_way_flow(d[P_SUP], d[T_SUP], x[P_CH], T_ch, A, p[b + P.ALPHA], p)
+    return two_way_flow(x[P_CH], T_ch, d[P_AMB], d[T_AMB], A, p[b + P.ALPHA], p)
 
 
 @jit
 def leak_flow(x, d, p, T_ch):
     """Leak from the chamber to ambient through the effective area A_LEAK (a fault; 0 by default)."""
-    return orifice_flow(x[P_CH], T_ch, d[P_AMB], p[P.A_LEAK], 1.0, p[P.KAPPA], p[P.R_GAS], p[P.P_LIN])
+    return two_way_flow(x[P_CH], T_ch, d[P_AMB], d[T_AMB], p[P.A_LEAK], 1.0, p)
 
 
 @jit
@@ -181,16 +194,23 @@ def rhs(x, u, d, p, load_x, load_F, dxdt):
 
 @jit
 def chamber_rhs(x, d, p, dxdt):
-    """Gas mass and pressure rates of the chamber into dxdt[M_CH], dxdt[P_CH]."""
+    """Gas mass and pressure rates of the chamber into dxdt[M_CH], dxdt[P_CH].
+
+    Gas entering brings the enthalpy of where it comes from (T_sup through a load valve,
+    T_amb through an exhaust valve or the leak flowing back); gas leaving takes T_ch.
+    """
     m_ch, p_ch, v_pst, x_pst = x[M_CH], x[P_CH], x[V_PST], x[X_PST]
     T_ch = chamber_temperature(m_ch, p_ch, x_pst, p)
     kappa, A_pst = p[P.KAPPA], p[P.A_PST]
     vol = p[P.V_D] + x_pst * A_pst
-    r_in = valve_flow(0, x, d, p, T_ch) + valve_flow(1, x, d, p, T_ch)
-    r_out = valve_flow(2, x, d, p, T_ch) + valve_flow(3, x, d, p, T_ch) + leak_flow(x, d, p, T_ch)
+    r_load = valve_flow(0, x, d, p, T_ch) + valve_flow(1, x, d, p, T_ch)
+    r_vent = valve_flow(2, x, d, p, T_ch) + valve_flow(3, x, d, p, T_ch) + leak_flow(x, d, p, T_ch)
+    # Both load valves join the same two sides, so their flows share one sign; so do the vents.
+    H_in = d[T_SUP] * max(r_load, 0.0) + d[T_AMB] * max(-r_vent, 0.0)
+    H_out = T_ch * (max(-r_load, 0.0) + max(r_vent, 0.0))
     Q = p[P.K_HT] * p[P.A_HT] * (T_ch - d[T_AMB])  # heat loss through the chamber wall
-    dxdt[M_CH] = r_in - r_out  # eq. (2)
-    dxdt[P_CH] = (kappa * p[P.R_GAS] / vol * (d[T_SUP] * r_in - T_ch * r_out)
+    dxdt[M_CH] = r_load - r_vent  # eq. (2)
+    dxdt[P_CH] = (kappa * p[P.R_GAS] / vol * (H_in - H_out)
                   - kappa * p_ch * A_pst * v_pst / vol - (kappa - 1.0) * Q / vol)  # eqs. (30)-(32)
 
 

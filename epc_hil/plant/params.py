@@ -58,13 +58,15 @@ SCHEMA = {
     "x_lim1_pst": ("m", "nonneg"), "x_lim2_pst": ("m", "pos"),
     "P_lin": ("1", "pos"), "v_stick": ("m/s", "pos"), "tau_stick": ("s", "pos"),
     "T_ch_min": ("K", "pos"), "T_ch_max": ("K", "pos"),
+    "reverse_flow": ("1", "nonneg"),
 }
 
 # Global entries of p.
 (KAPPA, MU0, R_GAS, R_DS, U_BR, R_M, C_SMV,
  A_PST, V_D, M_PST, MU_PST, K_PST, C_PST, K_STOP_PST, C_HSP, X_HSP0, X_LIM1_PST, X_LIM2_PST,
- K_HT, A_HT, P_LIN, V_STICK, TAU_STICK, A_LEAK, LOAD_SCALE, T_CH_MIN, T_CH_MAX) = range(27)
-VALVE_BASE = 27
+ K_HT, A_HT, P_LIN, V_STICK, TAU_STICK, A_LEAK, LOAD_SCALE, T_CH_MIN, T_CH_MAX,
+ REVERSE_FLOW) = range(28)
+VALVE_BASE = 28
 
 # Fields of a valve's block.
 (N, R, D, D_ARM, S, X0, M, K, ALPHA, X_LIM1, X_LIM2, G0, K_STOP,
@@ -188,7 +190,8 @@ def _build(values: dict, sources: dict, load_x, load_F, origin: str) -> Params:
                        (C_PST, "c_pst"), (C_HSP, "c_hsp"), (X_HSP0, "x_hsp0"),
                        (X_LIM1_PST, "x_lim1_pst"), (X_LIM2_PST, "x_lim2_pst"), (K_HT, "k_ht"),
                        (A_HT, "A_ht"), (P_LIN, "P_lin"), (V_STICK, "v_stick"),
-                       (TAU_STICK, "tau_stick"), (T_CH_MIN, "T_ch_min"), (T_CH_MAX, "T_ch_max")):
+                       (TAU_STICK, "tau_stick"), (T_CH_MIN, "T_ch_min"), (T_CH_MAX, "T_ch_max"),
+                       (REVERSE_FLOW, "reverse_flow")):
         p[index] = v[key]
     # Contact damping of a stop: zeta times the critical damping of the stop spring on the mass.
     p[K_STOP_PST] = 2.0 * v["zeta_stop"] * math.sqrt(v["c_pst"] * v["m_pst"])
@@ -224,3 +227,5 @@ def _check_consistency(origin: str, v: dict) -> None:
         raise ConfigError(f"{origin}: P_lin must lie between P_crit = {P_crit:.4f} and 1, got {v['P_lin']}")
     if v["T_ch_max"] <= v["T_ch_min"]:
         raise ConfigError(f"{origin}: T_ch_max must exceed T_ch_min")
+    if v["reverse_flow"] not in (0.0, 1.0):
+        raise ConfigError(f"{origin}: reverse_flow must be 1 (on) or 0 (off: the paper's A6), got {v['reverse_flow']}")

@@ -17,7 +17,7 @@ from epc_hil.plant import params as P
 from epc_hil.plant import state
 from epc_hil.plant.params import Params
 from epc_hil.plant.profile import check_inputs
-from epc_hil.plant.state import I, N_STATES, V_PST, X, X_PST
+from epc_hil.plant.state import I, N_STATES, P_AMB, P_CH, P_SUP, V_PST, X, X_PST
 from epc_hil.solver.base import Stepper
 
 METHODS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
@@ -25,7 +25,9 @@ METHODS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 # Typical magnitude of each state: atol = rtol * SCALE, and the finite-difference step base.
 SCALE = np.array([2.0, 1.0, 1e-3] * 4 + [1e-3, 1e5, 0.1, 0.01])
 
-N_EVENTS = 16  # 4 currents, 4 seats, 4 full strokes, 2 piston stops, 2 friction band edges
+# 4 currents, 4 seats, 4 full strokes, 2 piston stops, 2 friction band edges, and the two
+# pressure differences whose sign sets the direction of the load and the vent flows.
+N_EVENTS = 18
 CURRENT_EVENTS = range(4)
 _T_SAME = 1e-12  # s: root resolution; roots this close to a restart belong to the restart
 
@@ -35,8 +37,14 @@ class IntegratorError(SimulationError):
 
 
 @jit
-def event_values(x, p, g):
-    """Functions whose zero crossings mark a jump in the right-hand side, into ``g``."""
+def event_values(x, d, p, g):
+    """Functions whose zero crossings mark a jump in the right-hand side or its slope, into ``g``.
+
+    Where a flow reverses, the rate of p_ch has a kink: the gas crossing changes from the
+    upstream temperature of one side to that of the other (and with reverse flow off, the
+    flow stops). Both are pressure differences across every valve of a side, whatever its
+    stroke, so the sides' crossings are located once for all of their valves.
+    """
     for k in range(4):
         b = P.VALVE_BASE + k * P.N_VALVE_P
         g[k] = x[3 * k + I]
@@ -46,6 +54,8 @@ def event_values(x, p, g):
     g[13] = x[X_PST] - p[P.X_LIM2_PST]
     g[14] = x[V_PST] - p[P.V_STICK]
     g[15] = x[V_PST] + p[P.V_STICK]
+    g[16] = d[P_SUP] - x[P_CH]
+    g[17] = x[P_CH] - d[P_AMB]
 
 
 @jit
@@ -153,7 +163,7 @@ class ReferenceStepper(Stepper):
 
         self._solver = self._method(fun, t0, x0, np.inf, rtol=self.rtol, atol=self.atol, jac=jac)
         self._t_started = t0
-        event_values(x0, p, self._g)
+        event_values(x0, d, p, self._g)
         self._side = _sides(self._g)
         if crossed is not None:
             event, side = crossed
@@ -166,7 +176,7 @@ class ReferenceStepper(Stepper):
             raise IntegratorError(f"reference integrator failed at t = {solver.t:.6f} s: {message}")
         model.check_domain(solver.y, solver.t, self._p)
         g_old = self._g.copy()
-        event_values(solver.y, self._p, self._g)
+        event_values(solver.y, self._d, self._p, self._g)
         side = _sides(self._g)
         crossed = self._armed & (side != self._side)
         # A crossing already on the far side at the step's start happened at the restart itself.
@@ -199,7 +209,7 @@ class ReferenceStepper(Stepper):
         old_side = self._side[event]
 
         def on_old_side(t):
-            event_values(sol(t), self._p, g)
+            event_values(sol(t), self._d, self._p, g)
             return (1.0 if g[event] >= 0.0 else -1.0) == old_side
 
         if not on_old_side(t_a):
