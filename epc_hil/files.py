@@ -168,3 +168,18 @@ def write_file(path, data: str | bytes, option: str = "") -> None:
         out.discard()
         raise out.fail(exc) from None
     out.commit()
+
+
+def save_figure(fig, path, option: str = "--plot", dpi: int = 110) -> None:
+    """Save a matplotlib figure through an ``Output`` (the suffix picks the format) and close it."""
+    import matplotlib.pyplot as plt
+
+    out = Output(path, option)
+    try:
+        fig.savefig(out.temp, dpi=dpi)
+    except OSError as exc:
+        out.discard()
+        raise out.fail(exc) from None
+    finally:
+        plt.close(fig)
+    out.commit()

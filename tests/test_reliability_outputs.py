@@ -16,7 +16,6 @@ from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
 from epc_hil.runtime.log import FrameLog
 from epc_hil.runtime.loop import Emulator
-from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import parse_scenario
 from epc_hil.scenarios.offline import run_offline
 from epc_hil.scenarios.report import Outcome, to_junit, write_json, write_junit

@@ -7,7 +7,7 @@ from epc_hil.campaigns.execute import RunResult
 from epc_hil.campaigns.format import Campaign
 from epc_hil.campaigns.report import tally
 from epc_hil.errors import ConfigError
-from epc_hil.files import Output
+from epc_hil.files import save_figure
 
 
 def check_axes(campaign: Campaign, text: str | None) -> tuple[str, str | None]:
@@ -70,12 +70,4 @@ def plot(campaign: Campaign, results: list[RunResult], axes: tuple[str, str | No
         ax.set_title(f"{t.name}: distributions", fontsize=9)
     fig.suptitle(f"campaign {campaign.name} ({len(results)} runs)")
     fig.tight_layout()
-    out = Output(path, "--plot")
-    try:
-        fig.savefig(out.temp, dpi=110)
-    except OSError as exc:
-        out.discard()
-        raise out.fail(exc) from None
-    finally:
-        plt.close(fig)
-    out.commit()
+    save_figure(fig, path)

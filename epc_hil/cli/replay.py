@@ -18,7 +18,7 @@ from epc_hil.cli._options import add_plant_arguments, period, plant_params, rate
 from epc_hil.cli.run import _stopped_by_signals
 from epc_hil.cli.validate import ERROR_HEAD, error_columns
 from epc_hil.errors import ConfigError
-from epc_hil.files import check_outputs, write_file
+from epc_hil.files import check_outputs, save_figure, write_file
 from epc_hil.plant.state import OUTPUT_NAMES, VALVES
 from epc_hil.runtime.build import build_emulator
 from epc_hil.runtime.replay import Player, compare, open_log
@@ -186,5 +186,4 @@ def _plot(player: Player, path: Path, title: str) -> None:
         ax.legend(loc="upper right", fontsize=7, ncol=4)
     axes[-1].set_xlabel("time from the log's first frame [s]")
     axes[0].set_title(f"{title}: recorded (solid) and model (dashed)")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

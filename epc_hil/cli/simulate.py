@@ -9,7 +9,7 @@ import argparse
 from epc_hil.cli._options import add_plant_arguments, plant_params, seconds
 from epc_hil.cli.scenarios import add_report_arguments
 from epc_hil.errors import ConfigError
-from epc_hil.files import Output, check_outputs
+from epc_hil.files import check_outputs, save_figure
 from epc_hil.plant.cases import CASES, INITIAL_STATES
 
 
@@ -180,12 +180,4 @@ def _plot(results, path) -> None:
     axes[0, 0].set_title("valves (solid: small, dashed: big)")
     axes[0, 1].set_title("chamber and piston")
     fig.tight_layout()
-    out = Output(path, "--plot")
-    try:
-        fig.savefig(out.temp, dpi=120)
-    except OSError as exc:
-        out.discard()
-        raise out.fail(exc) from None
-    finally:
-        plt.close(fig)
-    out.commit()
+    save_figure(fig, path, dpi=120)
