@@ -185,3 +185,12 @@ def test_a_bus_keyword_the_interface_does_not_name_is_said(capsys):
     assert main(["run", "-i", "virtual", "-c", "kwargs", "--clock", "virtual", "--duration", "5ms",
                  "--bus-kwargs", "rx_queue_sise=5"]) == 0
     assert "--bus-kwargs rx_queue_sise: the virtual interface names no such parameter" in capsys.readouterr().err
+
+
+def test_run_takes_a_partial_parameter_file_a_load_curve_and_single_values(tmp_path, capsys):
+    partial = write(tmp_path, "mine.toml", '[mu_pst]\nvalue = 0.2\nunit = "1"\nsource = "measured"\n')
+    curve = write(tmp_path, "curve.csv", (MODEL_DIR / "load_curve.csv").read_text())
+    assert main(["run", "-i", "virtual", "-c", "own-clutch", "--clock", "virtual", "--duration", "10ms",
+                 "--params", str(partial), "--load-curve", str(curve), "--set", "k_pst=90"]) == 0
+    capsys.readouterr()
+    one_line_error(capsys, ["run", "-i", "virtual", "--set", "mass=1"], "unknown parameter 'mass'")
