@@ -1,12 +1,13 @@
-"""Where the project's data lives: `dbc/`, `model/` and `scenarios/` beside the package.
+"""Where the project's data lives: `dbc/`, `model/` and `scenarios/`, found through the package.
 
-The data stays in the checkout, where users read and replace it, so the package is installed
-from there (``pip install -e .``, as ``scripts/setup`` does).
+``epc_hil/data`` links to the checkout's top-level folders, and holds copies of them in an
+installed wheel, so the same paths serve an editable install, a ``pip install .`` and any
+working directory. Paths are resolved, so that messages name the checkout's own files.
 """
 
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-DBC_DIR = ROOT / "dbc"
-MODEL_DIR = ROOT / "model"
-SCENARIOS_DIR = ROOT / "scenarios"
+DATA = Path(__file__).resolve().parent / "data"
+DBC_DIR = (DATA / "dbc").resolve()
+MODEL_DIR = (DATA / "model").resolve()
+SCENARIOS_DIR = (DATA / "scenarios").resolve()

@@ -160,7 +160,7 @@ def test_the_command_line_refuses_a_bad_campaign_before_running(tmp_path, capsys
 def test_the_nominal_gear_change_that_campaigns_vary_passes_on_the_nominal_plant():
     from epc_hil.plant.params import load_params
     from epc_hil.scenarios.format import load_scenario
-    from epc_hil.scenarios.runner import offline_stepper, run_scenario
+    from epc_hil.scenarios.runner import run_scenario
 
-    outcome = run_scenario(load_scenario(SCENARIOS_DIR / "nominal" / "gear-shift.toml"), offline_stepper(load_params()))
+    outcome = run_scenario(load_scenario(SCENARIOS_DIR / "nominal" / "gear-shift.toml"), load_params())
     assert outcome.passed and all(v.margin > 0 for v in outcome.verdicts)

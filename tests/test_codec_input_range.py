@@ -5,14 +5,10 @@ import can
 import numpy as np
 import pytest
 
+from epc_hil import Emulator
 from epc_hil.codec import PlantCodec
 from epc_hil.codec.database import DEFAULT_DBC, DEFAULT_MAPPING, load
 from epc_hil.errors import ConfigError
-from epc_hil.plant.params import load_params
-from epc_hil.runtime.build import initial_state, make_stepper
-from epc_hil.runtime.bus import BusLink
-from epc_hil.runtime.clock import VirtualClock
-from epc_hil.runtime.loop import Emulator
 
 MD_SL = ' SG_ MD_SL : 16|12@1+ (0.025,0) [0|100] "%" EPC'
 MD_SL_MAPPING = 'md_sl = { message = "EPC_ValveCmd", signal = "MD_SL", unit = "%", scale = 100.0 }'
@@ -104,19 +100,11 @@ def test_with_clamp_every_raw_value_decodes_inside_0_1_and_those_outside_count_a
     assert plant.counts["ok"] + seen_clamped == len(range(0, 4096, 7))
 
 
-def test_the_full_scale_frame_keeps_a_run_going_on_a_clamping_matrix(tmp_path, request):
+def test_the_full_scale_frame_keeps_a_run_going_on_a_clamping_matrix(tmp_path):
     dbc, mapping = matrix(tmp_path, WIDE["no range [0|0]"][0], clamped())
-    channel = request.node.name
-    link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
-    stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-    emulator = Emulator(link, PlantCodec(load(dbc, mapping)), stepper, VirtualClock(1e-3))
-    ecu = can.Bus(interface="virtual", channel=channel)
-    try:
-        ecu.send(FULL_SCALE)
-        for _ in range(20):
-            emulator.step()
+    with Emulator(dbc=dbc, mapping=mapping) as emulator:
+        with can.Bus(interface="virtual", channel=emulator.channel) as ecu:
+            ecu.send(FULL_SCALE)
+            emulator.run_for(0.02)
         assert emulator.codec.counts["clamped"] == 1
-        np.testing.assert_array_equal(emulator.u, [1.0, 0.0, 0.0, 0.0])
-    finally:
-        emulator.close()
-        ecu.shutdown()
+        np.testing.assert_array_equal(emulator.duties, [1.0, 0.0, 0.0, 0.0])

@@ -1,21 +1,13 @@
 """``epc-hil ecu`` on python-can's in-process virtual bus."""
 
 import itertools
-import threading
 
 import can
-import numpy as np
 import pytest
 
+from epc_hil import Emulator
 from epc_hil.cli import main
 from epc_hil.codec import PlantCodec, load
-from epc_hil.plant.cases import INITIAL_STATES
-from epc_hil.plant.params import load_params
-from epc_hil.plant.state import D_NOMINAL, X_PST
-from epc_hil.runtime.bus import BusLink
-from epc_hil.runtime.build import make_stepper
-from epc_hil.runtime.clock import RealTimeClock
-from epc_hil.runtime.loop import Emulator
 
 _channels = itertools.count()
 
@@ -44,7 +36,7 @@ def test_ecu_alone_on_the_bus_sends_protected_zero_commands_then_reports_the_sil
 
 @pytest.mark.parametrize("args, says", [
     (["--setpoint", "-2"], "--setpoint must be >= 0 mm"),
-    (["--profile", "no-such-profile.toml"], "no-such-profile.toml"),
+    (["--program", "no-such-program.toml"], "no-such-program.toml"),
 ])
 def test_bad_program_is_a_one_line_error(channel, capsys, args, says):
     assert main(["ecu", "-i", "virtual", "-c", channel, *args]) == 1
@@ -52,16 +44,10 @@ def test_bad_program_is_a_one_line_error(channel, capsys, args, says):
 
 
 def test_ecu_process_holds_its_set_point_against_the_emulator_in_real_time(channel, capsys):
-    stepper = make_stepper("realtime", load_params(), INITIAL_STATES["engaged"])
-    stepper.advance(np.zeros(4), D_NOMINAL, 1e-3)  # compiled before the clock runs
-    stepper.reset(INITIAL_STATES["engaged"])
-    plant_bus = can.Bus(interface="virtual", channel=channel)
-    emulator = Emulator(BusLink(lambda: plant_bus, report=lambda t, text: None), PlantCodec(load()),
-                        stepper, RealTimeClock(1e-3))
-    thread = threading.Thread(target=emulator.run, kwargs={"duration": 1.5}, daemon=True)
-    thread.start()
-    rc = main(["ecu", "-i", "virtual", "-c", channel, "--setpoint", "10", "--duration", "1.2s"])
-    thread.join(timeout=10)
-    out = capsys.readouterr().out
-    assert rc == 0 and "set-point 10.00 mm" in out and "no fault" in out
-    assert stepper.x[X_PST] == pytest.approx(0.010, abs=0.6e-3)
+    with Emulator({"interface": "virtual", "channel": channel}) as emulator:
+        emulator.start(duration=1.5)
+        rc = main(["ecu", "-i", "virtual", "-c", channel, "--setpoint", "10", "--duration", "1.2s"])
+        emulator.stop()
+        out = capsys.readouterr().out
+        assert rc == 0 and "set-point 10.00 mm" in out and "no fault" in out
+        assert emulator.signals["x_pst"] == pytest.approx(0.010, abs=0.6e-3)

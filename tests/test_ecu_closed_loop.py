@@ -7,13 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from epc_hil import Emulator
 from epc_hil.ecu.control import BE, BL, SE, SL
 from epc_hil.ecu.shift import PHASES, ShiftParams
-from epc_hil.plant.params import load_params
 from epc_hil.plant.state import P_CH, X_PST
-from epc_hil.scenarios.closed_loop import run_closed_loop
 from epc_hil.scenarios.format import load_scenario, parse_scenario
-from epc_hil.scenarios.runner import EXAMPLES, offline_stepper
+from epc_hil.scenarios.runner import EXAMPLES
 
 MM = 1e-3
 TOLERANCE = 0.6 * MM  # a held set-point: the tracker's start band (0.5 mm) and the sensor's step
@@ -23,16 +22,19 @@ class Run:
     """A closed-loop run, sampled every period: plant time, position, pressure, applied duties."""
 
     def __init__(self, scenario):
-        self.rows, self.node = [], None
-        self.outcome = run_closed_loop(scenario, offline_stepper(load_params()), on_period=self._sample)
+        self.rows = []
+        with Emulator(scenario=scenario) as emulator:
+            self.outcome = emulator.run_scenario(each_period=self._sample)
+            self._sample(emulator)  # the state the last period ended in
+            self.ecu = emulator.reference_ecu.ecu
         t, x, p, *u = np.array(self.rows).T
         self.t, self.x_pst, self.p_ch, self.u = t, x, p, np.array(u).T
-        self.ecu = self.node.ecu
 
-    def _sample(self, emulator, node):
-        self.node = node
-        s = emulator.stepper
-        self.rows.append((s.t, s.x[X_PST], s.x[P_CH], *emulator.u))
+    def _sample(self, emulator):
+        """Before each boundary: the state the period before it ended in, and its duties."""
+        if emulator.loop.cycles:
+            s = emulator.stepper
+            self.rows.append((s.t, s.x[X_PST], s.x[P_CH], *emulator.duties))
 
     def between(self, a: float, b: float) -> np.ndarray:
         return (self.t >= a) & (self.t < b)

@@ -1,5 +1,5 @@
 """The reference ECU's logic on its own: valve choice, peak and hold, the shift sequence, the
-fault watch and the profile file."""
+fault watch and the program file."""
 
 import itertools
 
@@ -8,7 +8,7 @@ import pytest
 
 from epc_hil.ecu.control import BE, BL, SE, SL, ControlParams, PositionController
 from epc_hil.ecu.controller import ClutchEcu
-from epc_hil.ecu.program import Step, load_profile
+from epc_hil.ecu.program import Step, load_program
 from epc_hil.ecu.shift import GearShift, ShiftParams
 from epc_hil.ecu.watch import FaultWatch, WatchParams
 from epc_hil.errors import ConfigError
@@ -150,14 +150,14 @@ def test_fault_de_energises_every_valve_and_is_reported_once():
     for t in (0.003, 0.004):
         assert not ecu.step(t).any()
     assert ecu.phase == "fault" and ecu.fault.kind == "implausible-pressure"
-    assert sum("FAULT" in e.text for e in ecu.events) == 1
+    assert sum("FAULT" in n.text for n in ecu.notices) == 1
 
 
-def test_profile_file_gives_steps_and_shift_parameters_in_si(tmp_path):
+def test_program_file_gives_steps_and_shift_parameters_in_si(tmp_path):
     f = tmp_path / "p.toml"
     f.write_text("[shift]\nx_kiss_mm = 5\nt_hold = 0.2\n"
                  "[[step]]\nat = 0.1\nsetpoint_mm = 12.5\n[[step]]\nat = 1\nshift = true\n")
-    steps, shift = load_profile(f)
+    steps, shift = load_program(f)
     assert steps == [Step(0.1, 0.0125), Step(1.0)]
     assert shift.x_kiss == pytest.approx(0.005) and shift.t_hold == 0.2
 
@@ -170,11 +170,11 @@ def test_profile_file_gives_steps_and_shift_parameters_in_si(tmp_path):
     ("[shift]\nx_kiss_mm = 30\n[[step]]\nat = 0\nshift = true\n", "x_kiss < x_open"),
     ("stp = 1\n", "'stp'"),
 ])
-def test_bad_profile_is_an_error_naming_file_and_key(tmp_path, text, names):
+def test_bad_program_is_an_error_naming_file_and_key(tmp_path, text, names):
     f = tmp_path / "bad.toml"
     f.write_text(text)
     with pytest.raises(ConfigError) as err:
-        load_profile(f)
+        load_program(f)
     assert str(f) in str(err.value) and names in str(err.value)
 
 

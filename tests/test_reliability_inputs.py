@@ -42,7 +42,7 @@ READERS = {
     "parameter file": lambda path: ["scenarios", "check", str(SCENARIO), "--params", str(path)],
     "mapping file": lambda path: ["scenarios", "check", str(SCENARIO), "--mapping", str(path)],
     "scenario file": lambda path: ["scenarios", "check", str(path)],
-    "ECU profile": lambda path: ["ecu", "-i", "virtual", "-c", "no-bus", "--profile", str(path)],
+    "ECU program": lambda path: ["ecu", "-i", "virtual", "-c", "no-bus", "--program", str(path)],
     "profile": lambda path: ["simulate", "--profile", str(path)],
 }
 

@@ -15,15 +15,23 @@ from epc_hil.errors import ConfigError, SimulationError
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
 from epc_hil.runtime.log import FrameLog
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.scenarios.format import parse_scenario
-from epc_hil.scenarios.offline import run_offline
 from epc_hil.scenarios.report import Outcome, to_junit, write_json, write_junit
-from epc_hil.scenarios.runner import run_files
+from epc_hil.scenarios.runner import run_files, run_scenario
 from test_reliability_inputs import one_line_error
 from test_scenarios_engine import RampPlant
 
 OLD = b"an earlier run's log\n"
+
+
+class Ramp(RampPlant):
+    """``RampPlant`` as a solver class: made of the parameters and the start state."""
+
+    def __init__(self, params, x0):
+        super().__init__()
+        self.params = params
+        self.reset(x0)
 
 
 def left_in(folder: Path) -> list[str]:
@@ -78,7 +86,7 @@ def test_a_full_disk_ends_the_run_in_one_error_naming_the_log_with_the_bus_close
     path.write_bytes(OLD)
     monkeypatch.setattr(can, "Logger", lambda filename: _FullDisk(after))
     link = BusLink(lambda: can.Bus(interface="virtual", channel="full-disk"), lambda t, text: None)
-    emulator = Emulator(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3), frame_log=FrameLog(path))
+    emulator = PeriodLoop(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3), frame_log=FrameLog(path))
     with pytest.raises(ConfigError, match=f"--log {path}: cannot write: No space left on device"):
         emulator.run(1.0)
     assert not link.up
@@ -89,7 +97,7 @@ def test_a_log_that_fails_only_when_closed_fails_the_run_visibly(tmp_path, monke
     # BLF buffers its frames: a full disk may show only at the last flush.
     monkeypatch.setattr(can, "Logger", lambda filename: _FullDisk(10**9))
     link = BusLink(lambda: can.Bus(interface="virtual", channel="full-disk-close"), lambda t, text: None)
-    emulator = Emulator(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3),
+    emulator = PeriodLoop(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3),
                         frame_log=FrameLog(tmp_path / "run.blf"))
     with pytest.raises(ConfigError, match="cannot write"):
         emulator.run(0.05)
@@ -107,7 +115,7 @@ def scenario(tmp_path=Path("t.toml"), **extra):
 
 def test_control_characters_in_names_leave_the_junit_xml_well_formed(tmp_path):
     s = scenario(name="bell\x07 and nul\x00", expect=[{"name": "esc\x1b[31m", "always": "p_ch > 0"}])
-    outcome = run_offline(s, RampPlant())
+    outcome = run_scenario(s, solver=Ramp)
     path = tmp_path / "v.xml"
     write_junit([outcome], path)
     doc = xml.dom.minidom.parse(str(path))  # expat: refuses what XML 1.0 does not allow
@@ -116,7 +124,7 @@ def test_control_characters_in_names_leave_the_junit_xml_well_formed(tmp_path):
     assert doc.getElementsByTagName("testsuite")[0].getAttribute("name") == "bell\\x07 and nul\\x00"
 
 
-class _NaNPlant(RampPlant):
+class _NaNPlant(Ramp):
     def signals(self, u, d):
         s = super().signals(u, d)
         if self.t > 0.02:
@@ -129,7 +137,7 @@ def test_a_condition_that_reads_nan_fails_its_expectation(kind):
     row = {kind: "u_term_sl > 1e9", "name": "x"} if kind == "never" else {kind: "u_term_sl < 1e9", "name": "x"}
     if kind == "eventually":
         row = {kind: "u_term_sl > 1e9", "within": 0.04, "name": "x"}
-    verdict, = run_offline(scenario(expect=[row]), _NaNPlant()).verdicts
+    verdict, = run_scenario(scenario(expect=[row]), solver=_NaNPlant).verdicts
     assert not verdict.passed
     if kind != "eventually":
         assert "NaN" in verdict.detail
@@ -139,7 +147,7 @@ def test_sensor_faults_that_compose_to_nan_end_the_run_with_verdicts(tmp_path):
     s = scenario(events=[{"id": "huge", "at": 0.01, "apply": "sensor.gain", "signal": "p_ch", "gain": 1e308},
                          {"id": "zero", "at": 0.02, "apply": "sensor.gain", "signal": "p_ch", "gain": 0.0}],
                  expect=[{"name": "held", "always": "p_ch > 0"}])
-    outcome = run_offline(s, RampPlant())
+    outcome = run_scenario(s, solver=Ramp)
     assert outcome.error and "sensed p_ch = inf" in outcome.error and "huge" in outcome.error
     assert outcome.t_end == pytest.approx(0.01)
     verdict, = outcome.verdicts
@@ -169,9 +177,20 @@ def one_line_error_in_run(capsys, argv):
     return err.strip().splitlines()[-1]
 
 
-class _Failing(RampPlant):
+class _FailingFirst(Ramp):
+    """The first plant made fails at its first advance, the others ramp."""
+
+    made = 0
+
+    def __init__(self, params, x0):
+        super().__init__(params, x0)
+        type(self).made += 1
+        self.fails = type(self).made == 1
+
     def advance(self, u, d, dt):
-        raise SimulationError("reference integrator failed at t = 0.000000 s: step size too small")
+        if self.fails:
+            raise SimulationError("reference integrator failed at t = 0.000000 s: step size too small")
+        super().advance(u, d, dt)
 
 
 def test_a_solver_failure_in_one_scenario_is_a_failed_scenario_in_the_report(tmp_path):
@@ -180,8 +199,7 @@ def test_a_solver_failure_in_one_scenario_is_a_failed_scenario_in_the_report(tmp
     for name in ("a", "b"):
         (folder / f"{name}.toml").write_text(f'name = "{name}"\ndescription = "d"\nduration = 0.02\n'
                                              '[[expect]]\nalways = "p_ch > 0"\n')
-    plants = iter([_Failing(), RampPlant()])
-    outcomes = run_files([folder], lambda: next(plants), json_path=tmp_path / "v.json", echo=lambda line: None)
+    outcomes = run_files([folder], solver=_FailingFirst, json_path=tmp_path / "v.json", echo=lambda line: None)
     assert [o.passed for o in outcomes] == [False, True]
     assert "integrator failed" in outcomes[0].error
     assert [r["passed"] for r in json.loads((tmp_path / "v.json").read_text())] == [False, True]
@@ -189,7 +207,7 @@ def test_a_solver_failure_in_one_scenario_is_a_failed_scenario_in_the_report(tmp
 
 def test_a_duration_not_a_multiple_of_the_period_does_not_fail_the_last_window():
     s = scenario(duration=0.0505, expect=[{"name": "x", "always": "p_ch >= 0"}])
-    outcome = run_offline(s, RampPlant())
+    outcome = run_scenario(s, solver=Ramp)
     assert outcome.passed, outcome.verdicts
     assert outcome.t_end >= 0.0505
 

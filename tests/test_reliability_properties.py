@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from epc_hil.codec.database import DEFAULT_DBC, DEFAULT_MAPPING, load
-from epc_hil.ecu.program import load_profile
+from epc_hil.ecu.program import load_program
 from epc_hil.errors import ConfigError
 from epc_hil.files import read_toml
 from epc_hil.plant.params import load_params, read_load_curve
@@ -69,7 +69,7 @@ def read_or_refuse(read, path):
 READERS = {
     "scenario": (".toml", load_scenario),
     "parameters": (".toml", lambda p: load_params(overrides=p)),
-    "ECU profile": (".toml", load_profile),
+    "ECU program": (".toml", load_program),
     "profile": (".toml", read_profile),
     "mapping": (".toml", lambda p: load(DEFAULT_DBC, p)),
     "load curve": (".csv", read_load_curve),

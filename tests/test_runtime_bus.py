@@ -3,10 +3,11 @@ import pytest
 
 from epc_hil.codec import PlantCodec
 from epc_hil.plant.params import load_params
-from epc_hil.runtime.build import initial_state, make_stepper
+from epc_hil.plant.cases import initial_state
+from epc_hil.solver import make_stepper
 from epc_hil.runtime.bus import CAN_ERR_BUSOFF, BusLink
 from epc_hil.runtime.clock import VirtualClock
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 
 
 class FlakyBus(can.BusABC):
@@ -144,7 +145,7 @@ def test_error_frames_and_bus_off_are_counted_not_passed_on(rig):
 def test_the_plant_runs_on_while_the_bus_is_gone_and_frames_resume_after_reconnecting(rig):
     adapter, link, peer, events = rig
     stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-    emulator = Emulator(link, PlantCodec(seed=0), stepper, VirtualClock(1e-3))
+    emulator = PeriodLoop(link, PlantCodec(seed=0), stepper, VirtualClock(1e-3))
 
     def frames_at_peer():
         n = 0

@@ -12,11 +12,12 @@ from epc_hil.plant.params import load_params
 from epc_hil.errors import PlantDomainError
 from epc_hil.plant import params
 from epc_hil.plant.state import D_NOMINAL, INPUT_NAMES, M_CH, P_CH, SIGNAL_NAMES, T_SUP, U_SUP
-from epc_hil.runtime.build import initial_state, make_stepper
+from epc_hil.plant.cases import initial_state
+from epc_hil.solver import make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.log import FrameLog
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.solver.base import Stepper
 
 PERIOD = 1e-3
@@ -39,7 +40,7 @@ class Bench:
         link = BusLink(lambda: can.Bus(interface="virtual", channel=channel),
                        lambda t, text: self.events.append(text))
         stepper = make_stepper("realtime", params or load_params(), initial_state("engaged"))
-        self.emulator = Emulator(link, PlantCodec(MATRIX, seed=0), stepper, VirtualClock(PERIOD),
+        self.emulator = PeriodLoop(link, PlantCodec(MATRIX, seed=0), stepper, VirtualClock(PERIOD),
                                  scenario=scenario, frame_log=FrameLog(log) if log else None)
         self.ecu = EcuCodec(MATRIX)
         self.bus = can.Bus(interface="virtual", channel=channel)
@@ -337,7 +338,7 @@ def test_an_overrun_is_counted_and_the_loop_skips_the_missed_periods_instead_of_
     plant = SlowOnce(make_stepper("realtime", load_params(), initial_state("engaged")),
                      at_call=11, hold=4.5 * period)
     link = BusLink(lambda: can.Bus(interface="virtual", channel=request.node.name), lambda t, text: None)
-    emulator = Emulator(link, PlantCodec(MATRIX, seed=0), plant, RealTimeClock(period))
+    emulator = PeriodLoop(link, PlantCodec(MATRIX, seed=0), plant, RealTimeClock(period))
     summary = emulator.run(0.05)
     assert summary["overruns"] >= 1 and emulator.clock.skipped >= 4
     slow = plant.calls[plant.at_call - 1]

@@ -9,14 +9,14 @@ from epc_hil.plant.params import load_params
 from epc_hil.scenarios.faults import FAULTS, GROUPS
 from epc_hil.scenarios.format import load_scenario
 from epc_hil.scenarios.report import summary_lines
-from epc_hil.scenarios.runner import EXAMPLES, offline_stepper, run_scenario
+from epc_hil.scenarios.runner import EXAMPLES, run_scenario
 
 FILES = sorted(EXAMPLES.glob("*.toml"))
 PARAMS = load_params()
 
 
 def run(scenario):
-    return run_scenario(scenario, offline_stepper(PARAMS))
+    return run_scenario(scenario, PARAMS)
 
 
 def test_at_least_twelve_examples_cover_every_fault_group_and_both_ways_of_running():

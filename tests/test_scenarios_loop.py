@@ -9,7 +9,7 @@ import pytest
 from epc_hil.codec import EcuCodec, PlantCodec, load
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.faults import GROUPS
 from epc_hil.scenarios.format import parse_scenario
@@ -26,7 +26,7 @@ def loop_run(channel, events, seconds, host=lambda t: []):
     listener = can.Bus(interface="virtual", channel=channel)
     link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
     run = ScenarioRun(s)
-    emulator = Emulator(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3), scenario=run)
+    emulator = PeriodLoop(link, PlantCodec(load()), RampPlant(), VirtualClock(1e-3), scenario=run)
     seen = []
     try:
         for _ in range(round(seconds / 1e-3)):

@@ -6,7 +6,7 @@ import pytest
 
 from epc_hil.plant.params import load_params
 from epc_hil.scenarios.format import parse_scenario
-from epc_hil.scenarios.runner import offline_stepper, run_scenario
+from epc_hil.scenarios.runner import run_scenario
 
 PARAMS = load_params()
 
@@ -14,7 +14,7 @@ PARAMS = load_params()
 def outcome(events, expect, commands, duration=0.15, case="engaged"):
     data = {"name": "t", "description": "d", "duration": duration, "start": {"case": case},
             "commands": commands, "events": events, "expect": expect}
-    return run_scenario(parse_scenario(data, Path("t.toml")), offline_stepper(PARAMS))
+    return run_scenario(parse_scenario(data, Path("t.toml")), PARAMS)
 
 
 def verdicts(events, expect, commands, **kw):

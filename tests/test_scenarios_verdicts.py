@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from epc_hil.plant.state import N_SIGNALS, P_CH, X_PST
-from epc_hil.scenarios.engine import Record
+from epc_hil.scenarios.engine import FaultRecord
 from epc_hil.scenarios.format import parse_scenario
 from epc_hil.scenarios.report import Outcome, summary_lines, to_junit, write_json
 from epc_hil.scenarios.verdicts import Monitor
@@ -107,7 +107,7 @@ def outcome(passed_first=True, error=None):
                                    {"name": "vents", "within": 0.1, "eventually": "md_se > 0"}]}, Path("demo.toml"))
     a = watch(s.expectations[0], travel(peak=0.020 if passed_first else 0.024))
     b = watch(s.expectations[1], duties_off_after(0.0))
-    rec = Record(0.5, "apply", "fail", "sensor.short_to_ground", {"signal": "p_ch"}, "at 0.5 s")
+    rec = FaultRecord(0.5, "apply", "fail", "sensor.short_to_ground", {"signal": "p_ch"}, "at 0.5 s")
     return Outcome(s, [a, b], [rec], 1.0, error)
 
 

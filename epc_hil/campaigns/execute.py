@@ -27,7 +27,9 @@ from epc_hil.plant.params import load_params
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.scenarios.format import parse_scenario
 from epc_hil.scenarios.report import Outcome, verdict_json
-from epc_hil.scenarios.runner import offline_stepper, run_scenario
+from epc_hil.plant.cases import initial_state
+from epc_hil.scenarios.runner import run_scenario
+from epc_hil.solver import make_stepper
 
 
 @dataclass
@@ -65,7 +67,7 @@ def _matrix():
 def run_one(spec: RunSpec, on_event=None) -> Outcome:
     """Run one spec on the virtual clock, as ``epc-hil scenarios run`` runs a file."""
     params = _base_params().replace(**spec.params) if spec.params else _base_params()
-    return run_scenario(parse_scenario(spec.data, Path(spec.path)), offline_stepper(params), _matrix(),
+    return run_scenario(parse_scenario(spec.data, Path(spec.path)), params, "realtime", _matrix(),
                         on_event=on_event)
 
 
@@ -98,7 +100,7 @@ def lost(spec: RunSpec, why: str) -> RunResult:
 def warm() -> None:
     """Compile (or load from numba's cache) the plant's code once, before fanning out, so
     that the workers load the cache instead of each compiling it."""
-    stepper = offline_stepper(_base_params())
+    stepper = make_stepper("realtime", _base_params(), initial_state("engaged"))
     stepper.advance(np.zeros(N_INPUTS), D_NOMINAL.copy(), 1e-3)
     _matrix()
 

@@ -1,15 +1,21 @@
-"""Options several commands share, each range-checked by argparse before anything runs.
+"""Options several commands share, declared once and each range-checked by argparse before
+anything runs: the bus, the CAN matrix, the plant, the solver, the period, reports, traces and
+real-time scheduling.
 
 A value outside its range is argparse's one-line usage error naming the option, so that a
-period of 1 ns, a trace rate of ``inf`` or a set-point of ``nan`` never reaches the loop.
+period of 1 ns, a trace rate of ``inf`` or a set-point of ``nan`` never reaches the loop. (The
+leading underscore keeps this module out of the subcommands that ``epc_hil.cli`` gathers.)
 """
 
 import argparse
 import math
 
+import can.cli
+
 from epc_hil.ecu.program import MAX_STEPS
 from epc_hil.errors import ConfigError
 from epc_hil.runtime.clock import PERIOD_RANGE
+from epc_hil.solver import SOLVERS
 
 _UNITS = {"us": 1e-6, "ms": 1e-3, "s": 1.0}
 MAX_RATE = 1e6  # Hz: rows per simulated second of a trace; one per period is the most there is
@@ -115,3 +121,43 @@ def settings(pairs) -> dict:
         if not sep:
             raise ConfigError(f"--set {pair!r}: expected KEY=NUMBER")
     return out
+
+
+def add_bus(parser, group_title: str | None = None) -> None:
+    """python-can's own bus options: -i/--interface, -c/--channel, -b/--bitrate, --bus-kwargs."""
+    if group_title is None:
+        can.cli.add_bus_arguments(parser)
+    else:
+        can.cli.add_bus_arguments(parser, group_title=group_title)
+
+
+def add_matrix(parser, dbc_help: str = "CAN matrix (default: dbc/epc.dbc)") -> None:
+    parser.add_argument("--dbc", help=dbc_help)
+    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+
+
+def add_solver(parser, default: str = "realtime") -> None:
+    parser.add_argument("--solver", choices=tuple(SOLVERS), default=default,
+                        help="plant stepper (default: %(default)s)")
+
+
+def add_period(parser, what: str = "loop period") -> None:
+    parser.add_argument("--period", type=period, default=1e-3, metavar="T",
+                        help=f"{what}, 0.5-10 ms, e.g. 1ms, 500us, 0.002 (s) (default: 1ms)")
+
+
+def add_reports(parser, prefix: str = "") -> None:
+    """The report options of every command that runs a scenario."""
+    parser.add_argument("--json", metavar="FILE", help=f"{prefix}write the verdicts as JSON")
+    parser.add_argument("--junit", metavar="FILE", help=f"{prefix}write the verdicts as JUnit XML")
+
+
+def add_trace(parser, default_rate: float, what: str = "") -> None:
+    parser.add_argument("--trace", metavar="FILE.csv", help=f"write a CSV trace of the plant{what}")
+    parser.add_argument("--trace-rate", type=rate, default=default_rate, metavar="HZ",
+                        help="rows per simulated second in --trace (default: %(default)g)")
+
+
+def add_rt_priority(parser, what: str = "run") -> None:
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help=f"{what} under SCHED_FIFO at priority N (1-99; root or CAP_SYS_NICE)")

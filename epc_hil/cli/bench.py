@@ -10,8 +10,6 @@ import dataclasses
 import json
 from collections.abc import Callable
 
-import can.cli
-
 from epc_hil.cli import _options
 
 
@@ -77,7 +75,7 @@ def _soak_text(r: dict) -> str:
 def _loop(args: argparse.Namespace) -> dict:
     from epc_hil.runtime import bench as loop_bench
 
-    return loop_bench.measure(loop_bench.bus_opener(args), args.loop_seconds, args.loop_period,
+    return loop_bench.measure(loop_bench.bench_bus(args), args.loop_seconds, args.loop_period,
                               targets=not loop_bench.in_user_mode_linux(), rt_priority=args.rt_priority)
 
 
@@ -158,7 +156,6 @@ def add_subparser(subparsers) -> None:
                         help="length of each of the two --loop runs (default 30)")
     parser.add_argument("--loop-period", type=_options.period, default=1e-3, metavar="S",
                         help="period of the --loop runs, 0.5-10 ms (default 0.001)")
-    parser.add_argument("--rt-priority", type=int, metavar="N",
-                        help="run --loop's two runs under SCHED_FIFO at priority N (root or CAP_SYS_NICE)")
-    can.cli.add_bus_arguments(parser, group_title="bus of --loop (default: python-can's virtual bus)")
+    _options.add_rt_priority(parser, "run --loop's two runs")
+    _options.add_bus(parser, group_title="bus of --loop (default: python-can's virtual bus)")
     parser.set_defaults(func=_run)

@@ -6,39 +6,29 @@ the reference ECU (the calling thread, its command cycle time) on a private pyth
 sees and does is printed as it happens and plotted at the end.
 """
 
-import itertools
 import sys
-import threading
 from pathlib import Path
 
 import can
 
-from epc_hil.cli import _options
+from epc_hil.cli._options import add_period, seconds, shift_count
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
-from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.ecu.controller import ClutchEcu, EcuParams
 from epc_hil.ecu.node import EcuNode
 from epc_hil.ecu.program import shifts
-from epc_hil.ecu.record import Record
+from epc_hil.ecu.recording import EcuRecording
+from epc_hil.emulator import Emulator
 from epc_hil.errors import ConfigError
-from epc_hil.plant.cases import INITIAL_STATES
-from epc_hil.plant.params import load_params
-from epc_hil.runtime.bus import BusLink
-from epc_hil.runtime.build import make_stepper
-from epc_hil.runtime.clock import RealTimeClock
-from epc_hil.runtime.loop import Emulator
 from epc_hil.runtime.summary import format_summary
-from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import load_scenario
-from epc_hil.scenarios.report import Outcome, summary_lines
+from epc_hil.scenarios.report import summary_lines
 from epc_hil.scenarios.runner import EXAMPLES
 
 DEFAULT_SCENARIO = EXAMPLES / "pressure-sensor-fails.toml"
 SHIFT_GAP = 0.3  # s between the end of one gear shift and the start of the next
 MAX_SHIFT_TIME = 5.0  # s a shift may take before the demo gives up on it
 GIL_SWITCH = 2e-4  # s
-_channels = itertools.count()
 
 
 def add_subparser(subparsers) -> None:
@@ -49,14 +39,13 @@ def add_subparser(subparsers) -> None:
         "virtual bus, in real time: gear shifts, then a fault scenario with its verdicts; "
         "prints what happens as it happens, a summary, and writes a plot. No hardware, no root.",
     )
-    parser.add_argument("--shifts", type=_options.shift_count, default=3, metavar="N", help="gear shifts (default: 3)")
+    parser.add_argument("--shifts", type=shift_count, default=3, metavar="N", help="gear shifts (default: 3)")
     parser.add_argument("--scenario", type=Path, default=DEFAULT_SCENARIO, metavar="FILE.toml",
                         help="fault scenario with an [ecu] program (default: %(default)s)")
-    parser.add_argument("--period", type=_options.period, default=1e-3, metavar="T",
-                        help="emulator period, 0.5-10 ms (default: 1ms)")
+    add_period(parser, "emulator period")
     parser.add_argument("--plot", type=Path, default=Path("out/demo.png"), metavar="FILE.png",
                         help="where the plot goes (default: %(default)s)")
-    parser.add_argument("--every", type=_options.seconds, default=0.25, metavar="T",
+    parser.add_argument("--every", type=seconds, default=0.25, metavar="T",
                         help="time between live lines (default: 0.25s)")
     parser.set_defaults(func=_demo)
 
@@ -70,9 +59,9 @@ class _Live:
 
     def __call__(self, node: EcuNode, t: float) -> None:
         ecu = node.ecu
-        for event in ecu.events[self._printed:]:
-            self._line(event.t, f"ECU  {event.text}")
-        self._printed = len(ecu.events)
+        for notice in ecu.notices[self._printed:]:
+            self._line(notice.t, f"ECU  {notice.text}")
+        self._printed = len(ecu.notices)
         if t >= self._next and "x_pst" in ecu.seen:
             self._next += self.every
             md = "  ".join(f"{100 * m:3.0f}" for m in node.duties)
@@ -83,45 +72,27 @@ class _Live:
         print(f"[{self.label} {t + self.offset:6.2f} s] {text}", file=self.stream, flush=True)
 
 
-def _emulator(bus: can.BusABC, matrix, period: float, scenario=None) -> Emulator:
-    stepper = make_stepper("realtime", load_params(), INITIAL_STATES["engaged"])
-    link = BusLink(lambda: bus, report=lambda t, text: print(f"bus  {t:.3f} s  {text}"))
-    return Emulator(link, PlantCodec(matrix), stepper, RealTimeClock(period), scenario=scenario)
-
-
 def _run_pair(emulator: Emulator, node: EcuNode, live: _Live, duration: float,
               until_finished: bool) -> float:
-    """The emulator in a thread and the ECU here, until the ECU is done; the time run.
+    """The emulator in its thread and the ECU here, until the ECU is done; the time run.
 
     The ECU reads the emulator's simulated time: it waits while the emulator loads its compiled
     plant, and on a machine too loaded to keep real time, plant and controller slow down alike
     (the overruns say so) and a scenario's events and the ECU's program keep the file's order."""
-    failure: list[BaseException] = []
-
-    def plant():
-        try:
-            emulator.run()
-        except BaseException as exc:  # reported below: a plant that left its domain, say
-            failure.append(exc)
-
-    thread = threading.Thread(target=plant, name="emulator", daemon=True)
-    thread.start()
+    emulator.start()
     try:
         t = node.run(duration, until_finished=until_finished, on_tick=live,
-                     stop=lambda: not thread.is_alive(), clock=lambda: emulator.stepper.t)
+                     stop=lambda: not emulator.running, clock=lambda: emulator.t)
     finally:
-        emulator.stop("demo run over")
-        thread.join(timeout=5.0)
         node.bus.shutdown()
-    if failure:
-        raise failure[0]
+        emulator.stop("demo run over")  # raises what stopped the plant, if anything did
     return t
 
 
-def _pair(matrix, period: float, ecu: ClutchEcu, record: Record, scenario=None):
-    channel = f"epc-hil-demo-{next(_channels)}"
-    emulator = _emulator(can.Bus(interface="virtual", channel=channel), matrix, period, scenario)
-    node = EcuNode(can.Bus(interface="virtual", channel=channel), ecu, EcuCodec(matrix), record)
+def _pair(matrix, period: float, ecu: ClutchEcu, recording: EcuRecording, scenario=None, on_event=None):
+    emulator = Emulator(matrix=matrix, period=period, scenario=scenario, on_event=on_event,
+                        report=lambda t, text: print(f"bus  {t:.3f} s  {text}"))
+    node = EcuNode(can.Bus(interface="virtual", channel=emulator.channel), ecu, EcuCodec(matrix), recording)
     return emulator, node
 
 
@@ -133,25 +104,27 @@ def _demo(args) -> int:
     scenario = load_scenario(args.scenario)
     if scenario.ecu is None:
         raise ConfigError(f"{args.scenario}: no [ecu] table: the demo needs a closed-loop scenario")
-    record = Record()
+    recording = EcuRecording()
     print(f"== {args.shifts} gear shifts: emulator ({args.period * 1e3:g} ms period, real-time clock) "
           "and reference ECU on an in-process virtual bus", flush=True)
     shifting = ClutchEcu(shifts(args.shifts, first=0.2))
-    emulator, node = _pair(matrix, args.period, shifting, record)
-    t_shifts = _run_pair(emulator, node, _Live(args.every, "shifts", 0.0), MAX_SHIFT_TIME * args.shifts,
-                         until_finished=True)
+    emulator, node = _pair(matrix, args.period, shifting, recording)
+    with emulator:
+        t_shifts = _run_pair(emulator, node, _Live(args.every, "shifts", 0.0), MAX_SHIFT_TIME * args.shifts,
+                             until_finished=True)
     shift_summary = emulator.summary()
 
     print(f"== fault scenario {scenario.name}: {scenario.description}", flush=True)
     steps, shift = scenario.ecu
     faulted = ClutchEcu(steps, EcuParams(shift=shift))
-    record.new_run(t_shifts + SHIFT_GAP, scenario.name)
-    run = ScenarioRun(scenario, on_event=lambda r: print(f"[fault  {r.t + record.t_offset:6.2f} s] "
-                                                         f"EMULATOR {r}", flush=True))
-    emulator, node = _pair(matrix, args.period, faulted, record, run)
-    _run_pair(emulator, node, _Live(args.every, "fault ", record.t_offset), scenario.duration,
-              until_finished=False)
-    outcome = Outcome(scenario, run.finish(emulator.stepper.t), run.records, emulator.stepper.t)
+    recording.new_run(t_shifts + SHIFT_GAP, scenario.name)
+    emulator, node = _pair(matrix, args.period, faulted, recording, scenario,
+                           on_event=lambda r: print(f"[fault  {r.t + recording.t_offset:6.2f} s] EMULATOR {r}",
+                                                    flush=True))
+    with emulator:
+        _run_pair(emulator, node, _Live(args.every, "fault ", recording.t_offset), scenario.duration,
+                  until_finished=False)
+        outcome = emulator.outcome()
 
     print("== summary")
     for k, s in enumerate(shifting.shifts, 1):
@@ -160,7 +133,7 @@ def _demo(args) -> int:
     for line in summary_lines(outcome):
         print(line)
     print("emulator during the shifts:\n  " + format_summary(shift_summary).replace("\n", "\n  "))
-    plot = record.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
+    plot = recording.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
     print(f"plot: {plot}")
     all_done = len(shifting.shifts) == args.shifts and all(s.done for s in shifting.shifts)
     return 0 if all_done and outcome.passed else 1

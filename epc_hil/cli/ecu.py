@@ -4,19 +4,19 @@ import signal
 import sys
 
 import numpy as np
-import can.cli
 
-from epc_hil.cli.run import STOP_SIGNALS
+from epc_hil.cli import _options
 from epc_hil.cli._options import finite, period, run_length, seconds, shift_count
+from epc_hil.cli.run import STOP_SIGNALS
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.ecu.controller import ClutchEcu, EcuParams
 from epc_hil.ecu.node import EcuNode
-from epc_hil.ecu.program import Step, load_profile, shifts
+from epc_hil.ecu.program import Step, load_program, shifts
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.ecu.watch import WatchParams
 from epc_hil.errors import ConfigError
-from epc_hil.runtime.build import bus_opener, open_bus_once
+from epc_hil.runtime.bus import bus_opener, open_bus
 
 
 def add_subparser(subparsers) -> None:
@@ -28,13 +28,12 @@ def add_subparser(subparsers) -> None:
         "every valve on a sensor timeout, protection errors or an implausible pressure. "
         "Exits 1 if it latched a fault.",
     )
-    can.cli.add_bus_arguments(parser)
-    parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
-    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    _options.add_bus(parser)
+    _options.add_matrix(parser)
     what = parser.add_mutually_exclusive_group(required=True)
     what.add_argument("--setpoint", type=finite, metavar="MM", help="hold the piston at MM mm")
     what.add_argument("--shifts", type=shift_count, metavar="N", help="run N gear-shift cycles (at most 100000)")
-    what.add_argument("--profile", metavar="FILE.toml", help="set-points and shifts from a file")
+    what.add_argument("--program", metavar="FILE.toml", help="set-points and shifts from a file")
     parser.add_argument("--period", type=period, metavar="T",
                         help="control period, 0.5-10 ms (default: the command frame's cycle time)")
     parser.add_argument("--duration", type=run_length, default=float("inf"), metavar="T",
@@ -51,8 +50,8 @@ def add_subparser(subparsers) -> None:
 
 
 def _program(args) -> tuple[list[Step], ShiftParams]:
-    if args.profile:
-        return load_profile(args.profile)
+    if args.program:
+        return load_program(args.program)
     if args.shifts is not None:
         return shifts(args.shifts), ShiftParams()
     if args.setpoint < 0:
@@ -65,7 +64,7 @@ def _run(args) -> int:
     codec = EcuCodec(load(args.dbc, args.mapping))
     watch = WatchParams(t_timeout=args.sensor_timeout, t_startup=args.startup_timeout)
     ecu = ClutchEcu(program, EcuParams(shift=shift, watch=watch))
-    bus = open_bus_once(bus_opener(args))
+    bus = open_bus(bus_opener(args))
     node = EcuNode(bus, ecu, codec)
     stopped = []
     handlers = {s: signal.signal(s, lambda n, _f: stopped.append(n)) for s in STOP_SIGNALS}
@@ -74,9 +73,9 @@ def _run(args) -> int:
     def report(node: EcuNode, t: float) -> None:
         nonlocal printed
         if not args.quiet:
-            for event in node.ecu.events[printed:]:
-                print(f"ecu {event.t:8.3f} s  {event.text}", flush=True)
-        printed = len(node.ecu.events)
+            for notice in node.ecu.notices[printed:]:
+                print(f"ecu {notice.t:8.3f} s  {notice.text}", flush=True)
+        printed = len(node.ecu.notices)
 
     print(f"epc-hil ecu: on {bus.channel_info}, commands every "
           f"{(args.period or node.period) * 1e3:.1f} ms, {len(program)} step(s)", file=sys.stderr)

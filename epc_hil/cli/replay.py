@@ -7,26 +7,22 @@ frames (and the commands it took in) go to ``--log``, its states to ``--trace``.
 docs/live.md.
 """
 
-import itertools
 import json
 import sys
 from pathlib import Path
 
 import can
 
-from epc_hil.cli._options import add_plant_arguments, period, plant_params, rate
+from epc_hil.cli import _options
+from epc_hil.cli._options import add_plant_arguments, plant_params, rate
 from epc_hil.cli.run import _stopped_by_signals
 from epc_hil.cli.validate import ERROR_HEAD, error_columns
 from epc_hil.errors import ConfigError
 from epc_hil.files import check_outputs, save_figure, write_file
 from epc_hil.plant.state import OUTPUT_NAMES, VALVES
-from epc_hil.runtime.build import build_emulator
 from epc_hil.runtime.replay import Player, compare, open_log
 from epc_hil.runtime.summary import format_summary
 from epc_hil.trace import total
-
-_channels = itertools.count()
-
 
 def add_subparser(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -46,12 +42,11 @@ def add_subparser(subparsers) -> None:
                         help="the model's states (default: %(default)s)")
     parser.add_argument("--trace-rate", type=rate, default=1000.0, metavar="HZ",
                         help="rows per simulated second in --trace (default: %(default)s)")
-    parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
-    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    _options.add_matrix(parser)
     add_plant_arguments(parser, "the model's parameters: TOML overriding entries of model/table7.toml")
     parser.add_argument("--initial", help="named initial plant state (default: engaged)")
-    parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime")
-    parser.add_argument("--period", type=period, default=1e-3, metavar="T", help="loop period (default: 1ms)")
+    _options.add_solver(parser)
+    _options.add_period(parser)
     parser.set_defaults(func=_replay)
 
 
@@ -93,13 +88,12 @@ def _replay(args) -> int:
 
 
 def replay_one(reader, args, log_out, trace_out) -> dict:
-    channel = f"epc-hil-replay-{next(_channels)}"
-    plant_bus = can.Bus(interface="virtual", channel=channel)
-    player_bus = can.Bus(interface="virtual", channel=channel)
-    emulator = build_emulator(
-        lambda: plant_bus, dbc=args.dbc, mapping=args.mapping, params=plant_params(args), initial=args.initial,
-        solver=args.solver, period=args.period, clock=args.clock, log=log_out, trace=trace_out,
-        trace_rate=args.trace_rate)
+    from epc_hil.emulator import Emulator  # the plant: only for the commands that run one
+
+    emulator = Emulator(dbc=args.dbc, mapping=args.mapping, params=plant_params(args), initial=args.initial,
+                        solver=args.solver, period=args.period, clock=args.clock, log=log_out, trace=trace_out,
+                        trace_rate=args.trace_rate)
+    player_bus = can.Bus(interface="virtual", channel=emulator.channel)
     player = Player(reader, player_bus, emulator.codec.matrix,
                     report=lambda text: print(f"  {text}", file=sys.stderr))
     player.start()

@@ -4,18 +4,15 @@ import signal
 import sys
 from contextlib import contextmanager
 
-import can.cli
-
+from epc_hil.cli import _options
 from epc_hil.cli._live import LiveViews, add_live_arguments
-from epc_hil.cli._options import add_plant_arguments, period, plant_params, rate, run_length, seconds
+from epc_hil.cli._options import add_plant_arguments, plant_params, run_length, seconds
 from epc_hil.errors import ConfigError, SimulationError
 from epc_hil.files import check_outputs
-from epc_hil.runtime.build import build_emulator, bus_opener
+from epc_hil.runtime.bus import bus_opener
 from epc_hil.runtime.clock import use_fifo_scheduling
 from epc_hil.runtime.summary import format_summary
-from epc_hil.scenarios.engine import ScenarioRun
-from epc_hil.scenarios.format import load_scenario
-from epc_hil.scenarios.runner import finish_run
+from epc_hil.scenarios.runner import report_outcome
 
 
 def add_subparser(subparsers) -> None:
@@ -26,52 +23,50 @@ def add_subparser(subparsers) -> None:
         "advance the plant every period, send sensor and status frames. Stops on Ctrl-C, "
         "SIGTERM or after --duration; the logs are closed and a summary printed either way.",
     )
-    can.cli.add_bus_arguments(parser)
-    parser.add_argument("--dbc", help="CAN matrix (default: dbc/epc.dbc)")
-    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    _options.add_bus(parser)
+    _options.add_matrix(parser)
     add_plant_arguments(parser, "plant parameter TOML overriding entries of model/table7.toml")
     parser.add_argument("--scenario", help="fault scenario TOML to run")
-    parser.add_argument("--json", metavar="FILE", help="with --scenario: write the verdicts as JSON")
-    parser.add_argument("--junit", metavar="FILE", help="with --scenario: write the verdicts as JUnit XML")
+    _options.add_reports(parser, prefix="with --scenario: ")
     parser.add_argument("--initial",
                         help="named initial plant state (default: engaged, the chamber exhausted)")
-    parser.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
-                        help="plant stepper (default: %(default)s)")
-    parser.add_argument("--period", type=period, default=1e-3, metavar="T",
-                        help="loop period, 0.5-10 ms, e.g. 1ms, 500us, 0.002 (s) (default: 1ms)")
+    _options.add_solver(parser)
+    _options.add_period(parser)
     parser.add_argument("--duration", type=run_length, default=float("inf"), metavar="T",
                         help="simulated time to run, e.g. 30s (default: until stopped)")
     parser.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                         help="pace on the wall clock, or run simulated time as fast as possible")
-    parser.add_argument("--rt-priority", type=int, metavar="N",
-                        help="run under SCHED_FIFO at priority N (1-99; root or CAP_SYS_NICE)")
+    _options.add_rt_priority(parser)
     parser.add_argument("--log", metavar="FILE",
                         help="log every frame; the suffix picks the format (.blf, .asc, .log)")
-    parser.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant")
-    parser.add_argument("--trace-rate", type=rate, default=100.0, metavar="HZ",
-                        help="rows per simulated second in --trace (default: %(default)s)")
+    _options.add_trace(parser, 100.0)
     parser.add_argument("--status-every", type=seconds, default=0.5, metavar="T",
                         help="wall time between live status lines (default: 0.5s)")
     add_live_arguments(parser)
     parser.set_defaults(func=_run)
 
 
+def report_to_stderr(t: float, text: str) -> None:
+    print(f"[{t:10.3f} s] {text}", file=sys.stderr)
+
+
 def _run(args) -> int:
+    from epc_hil.emulator import Emulator  # the plant: only for the commands that run one
+
     _check_files(args)
     if args.rt_priority is not None:
         use_fifo_scheduling(args.rt_priority)
-    scenario = _scenario(args.scenario)
+    views = LiveViews(args)
+    emulator = Emulator(
+        bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=plant_params(args), scenario=args.scenario,
+        initial=args.initial, solver=args.solver, period=args.period, clock=args.clock, log=args.log,
+        trace=args.trace, trace_rate=args.trace_rate, report=report_to_stderr,
+        on_event=lambda record: print(record, file=sys.stderr))
+    scenario = emulator.scenario
     duration = args.duration
     if scenario is not None and duration == float("inf"):
         # Whole periods, enough to reach the end of the file's last window.
-        duration = scenario.scenario.periods * args.period
-    views = LiveViews(args)
-    emulator = build_emulator(
-        bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=plant_params(args), scenario=scenario,
-        initial=args.initial, solver=args.solver, period=args.period, clock=args.clock,
-        log=args.log, trace=args.trace, trace_rate=args.trace_rate)
-    if scenario is not None and emulator.frame_log is not None:
-        _mark_events(scenario, emulator)
+        duration = scenario.periods * args.period
     print("\n".join([describe(emulator, args), *views.lines]), file=sys.stderr)
     live = _LiveStatus(sys.stderr)
     error = None
@@ -87,7 +82,7 @@ def _run(args) -> int:
         print(format_summary(emulator.summary()))
     if scenario is None:
         return 0
-    outcome = finish_run(scenario, emulator.stepper.t, args.json, args.junit, error=error)
+    outcome = report_outcome(emulator.outcome(), args.json, args.junit)
     if error is not None:
         raise error
     return 0 if outcome.passed else 1
@@ -102,23 +97,6 @@ def _check_files(args) -> None:
     check_outputs({"--dbc": args.dbc, "--mapping": args.mapping, "--params": args.params,
                    "--load-curve": args.load_curve, "--scenario": args.scenario},
                   {"--log": args.log, "--trace": args.trace, "--json": args.json, "--junit": args.junit})
-
-
-def _scenario(path):
-    if path is None:
-        return None
-    return ScenarioRun(load_scenario(path), on_event=lambda record: print(record, file=sys.stderr))
-
-
-def _mark_events(scenario, emulator) -> None:
-    """Every fault event also as a marker in the frame log, among the frames of its period."""
-    show = scenario.on_event
-
-    def on_event(record):
-        show(record)
-        emulator.frame_log.event(str(record).strip(), emulator.clock.epoch + emulator.clock.now())
-
-    scenario.on_event = on_event
 
 
 def describe(emulator, args) -> str:
@@ -145,13 +123,13 @@ class _LiveStatus:
     def __init__(self, stream):
         self.stream, self._tty = stream, stream.isatty()
 
-    def __call__(self, emulator) -> None:
-        s, link = emulator.status(), emulator.link
+    def __call__(self, loop) -> None:
+        s, link = loop.status(), loop.link
         line = (
-            f"t {s['sim_time']:9.3f} s  cycles {emulator.cycles}  overruns {s['overruns']}  "
-            f"in {sum(emulator.codec.counts.values())}  out {sum(emulator.frames_out.values())}  "
-            f"protection errors {emulator.codec.protection_errors}"
-            f"{'  COMMAND TIMEOUT' if emulator.timed_out else ''}{'' if link.up else '  BUS DOWN'}"
+            f"t {s['sim_time']:9.3f} s  cycles {loop.cycles}  overruns {s['overruns']}  "
+            f"in {sum(loop.codec.counts.values())}  out {sum(loop.frames_out.values())}  "
+            f"protection errors {loop.codec.protection_errors}"
+            f"{'  COMMAND TIMEOUT' if loop.timed_out else ''}{'' if link.up else '  BUS DOWN'}"
         )
         self.stream.write(f"\r{line}\x1b[K" if self._tty else line + "\n")
         self.stream.flush()

@@ -2,13 +2,14 @@
 
 import sys
 
-from epc_hil.cli._options import add_plant_arguments, plant_params, rate
+from epc_hil.cli import _options
+from epc_hil.cli._options import add_plant_arguments, plant_params
 from epc_hil.files import check_outputs
 from epc_hil.scenarios.faults import FAULTS, GROUPS, REQUIRED
 from epc_hil.scenarios.format import load_scenario
 from epc_hil.codec.database import load
 from epc_hil.scenarios.offline import sent_messages
-from epc_hil.scenarios.runner import check, offline_stepper, run_files, scenario_files, timeline
+from epc_hil.scenarios.runner import check, run_files, scenario_files, timeline
 
 
 def add_subparser(subparsers) -> None:
@@ -31,26 +32,16 @@ def add_subparser(subparsers) -> None:
 
     running = commands.add_parser("run", help="run scenario files offline on the virtual clock")
     running.add_argument("paths", nargs="*", metavar="FILE", help="files or directories (default: scenarios/)")
-    add_report_arguments(running)
+    _options.add_reports(running)
     _plant_and_bus(running)
-    running.add_argument("--solver", choices=("realtime", "reference"), default="realtime",
-                         help="plant stepper (default: %(default)s)")
-    running.add_argument("--trace", metavar="FILE.csv", help="write a CSV trace of the plant (one scenario)")
-    running.add_argument("--trace-rate", type=rate, default=1000.0, metavar="HZ",
-                         help="rows per simulated second in --trace (default: %(default)g)")
+    _options.add_solver(running)
+    _options.add_trace(running, 1000.0, " (one scenario)")
     running.set_defaults(func=_run)
-
-
-def add_report_arguments(parser) -> None:
-    """The report options of every command that runs a scenario."""
-    parser.add_argument("--json", metavar="FILE", help="write the verdicts as JSON")
-    parser.add_argument("--junit", metavar="FILE", help="write the verdicts as JUnit XML")
 
 
 def _plant_and_bus(parser) -> None:
     add_plant_arguments(parser, "plant parameter TOML overriding entries of model/table7.toml")
-    parser.add_argument("--dbc", help="CAN matrix the bus faults name messages of (default: dbc/epc.dbc)")
-    parser.add_argument("--mapping", help="signal mapping TOML (default: dbc/epc_mapping.toml)")
+    _options.add_matrix(parser, "CAN matrix the bus faults name messages of (default: dbc/epc.dbc)")
 
 
 def _list(args) -> int:
@@ -86,8 +77,8 @@ def _run(args) -> int:
                    "--load-curve": args.load_curve, **{"FILE": p for p in args.paths}},
                   {"--json": args.json, "--junit": args.junit, "--trace": args.trace})
     trace = (args.trace, 1.0 / args.trace_rate, "--trace") if args.trace else None
-    outcomes = run_files(args.paths, lambda: offline_stepper(params, args.solver), load(args.dbc, args.mapping),
-                         args.json, args.junit, trace)
+    outcomes = run_files(args.paths, params, args.solver, load(args.dbc, args.mapping), args.json, args.junit,
+                         trace)
     failed = [o.scenario.name for o in outcomes if not o.passed]
     if failed:
         print(f"failed: {', '.join(failed)}", file=sys.stderr)

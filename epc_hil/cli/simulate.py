@@ -6,27 +6,12 @@ Several cases go into one figure, overlaid as in the paper's Figs. 4 and 5
 
 import argparse
 
+from epc_hil.cli import _options
 from epc_hil.cli._options import add_plant_arguments, plant_params, seconds
-from epc_hil.cli.scenarios import add_report_arguments
 from epc_hil.errors import ConfigError
 from epc_hil.files import check_outputs, save_figure
 from epc_hil.plant.cases import CASES, INITIAL_STATES
-
-
-def _reference(params, x0):
-    from epc_hil.solver.reference import ReferenceStepper
-
-    return ReferenceStepper(params, x0)
-
-
-def _realtime(params, x0):
-    from epc_hil.solver.realtime import RealTimeStepper
-
-    return RealTimeStepper(params, x0)
-
-
-# The solvers --solver offers: name -> factory(params, x0) -> Stepper.
-SOLVERS = {"reference": _reference, "realtime": _realtime}
+from epc_hil.solver import make_stepper
 
 # Paper colours (Figs. 4, 5): sl red, bl green, se blue, be magenta, both valves black.
 _COLOURS = {"disengage-sl": "red", "disengage-bl": "green", "disengage-both": "black",
@@ -47,14 +32,14 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--t-end", type=seconds, metavar="S", help="end time for --profile, s")
     parser.add_argument("--dt-out", type=seconds, default=1e-4, metavar="S",
                         help="output interval, s (default 1e-4; also the resolution of the delays)")
-    parser.add_argument("--solver", choices=sorted(SOLVERS), default="reference")
+    _options.add_solver(parser, default="reference")
     add_plant_arguments(parser)
     parser.add_argument("--out", metavar="FILE", help="CSV trace ({case} is replaced by the case name)")
     parser.add_argument("--plot", metavar="FILE.png", help="figure laid out as the paper's Figs. 4, 5, 8")
     parser.add_argument("--scenario", metavar="FILE",
                         help="a fault scenario instead of a case, on the virtual clock (docs/scenarios.md); "
                              "--out then traces the plant every --dt-out")
-    add_report_arguments(parser)
+    _options.add_reports(parser)
     parser.set_defaults(func=_run)
 
 
@@ -81,7 +66,7 @@ def _run(args) -> int:
     check_outputs(inputs, {**outs, "--plot": args.plot})
     results = []
     for name, profile, x0, t_end in runs:
-        trace = simulate(SOLVERS[args.solver](params, x0), profile, t_end, args.dt_out)
+        trace = simulate(make_stepper(args.solver, params, x0), profile, t_end, args.dt_out)
         results.append((name, trace))
         if args.out:
             trace.write_csv(args.out.replace("{case}", name))
@@ -97,8 +82,8 @@ def _scenario(args, params) -> int:
     if args.cases or args.profile:
         raise ConfigError("give case names, --profile or --scenario, not several")
     trace = (args.out, args.dt_out, "--out") if args.out else None
-    outcomes = run_files([args.scenario], lambda: SOLVERS[args.solver](params, INITIAL_STATES["engaged"]),
-                         json_path=args.json, junit_path=args.junit, trace=trace)
+    outcomes = run_files([args.scenario], params, args.solver, json_path=args.json, junit_path=args.junit,
+                         trace=trace)
     return 0 if all(o.passed for o in outcomes) else 1
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from epc_hil.ecu.control import ControlParams, PositionController, SE, BE
 from epc_hil.ecu.program import Step
 from epc_hil.ecu.shift import GearShift, ShiftParams
-from epc_hil.ecu.watch import Fault, FaultWatch, WatchParams
+from epc_hil.ecu.watch import FaultWatch, LatchedFault, WatchParams
 from epc_hil.plant.state import D_NOMINAL, U_SUP
 
 VENT = np.zeros(4, dtype=bool)
@@ -20,7 +20,7 @@ VENT[[SE, BE]] = True
 
 
 @dataclass(frozen=True)
-class Event:
+class Notice:
     """Something worth telling: a phase change, a reached set-point, a fault."""
 
     t: float
@@ -43,7 +43,7 @@ class ClutchEcu:
         self.program = list(program)
         self.tracker = PositionController(params.control)
         self.watch = FaultWatch(params.watch, t0)
-        self.events: list[Event] = []
+        self.notices: list[Notice] = []
         self.shifts: list[GearShift] = []  # every cycle started, with its phase times
         self.phase = "idle"
         self.x_set: float | None = None
@@ -52,7 +52,7 @@ class ClutchEcu:
         self.seen: dict[str, float] = {}  # newest valid value of each sensed signal
 
     @property
-    def fault(self) -> Fault | None:
+    def fault(self) -> LatchedFault | None:
         return self.watch.fault
 
     @property
@@ -126,4 +126,4 @@ class ClutchEcu:
 
     def _say(self, t: float, text: str) -> None:
         x, p = self.seen.get("x_pst", float("nan")), self.seen.get("p_ch", float("nan"))
-        self.events.append(Event(t, f"{text}  (x_pst {x * 1e3:.2f} mm, p_ch {p / 1e5:.2f} bar)"))
+        self.notices.append(Notice(t, f"{text}  (x_pst {x * 1e3:.2f} mm, p_ch {p / 1e5:.2f} bar)"))

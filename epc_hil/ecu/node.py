@@ -14,7 +14,7 @@ from epc_hil.codec.database import j1939_pgn
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.frames import PROTECTION_ERRORS
 from epc_hil.ecu.controller import ClutchEcu
-from epc_hil.ecu.record import Record
+from epc_hil.ecu.recording import EcuRecording
 from epc_hil.plant.state import SIGNAL_NAMES
 
 
@@ -22,10 +22,10 @@ class EcuNode:
     """``ecu`` on ``bus`` through ``codec``; ``tick(t)`` is one period, ``run`` paces them."""
 
     def __init__(self, bus: can.BusABC, ecu: ClutchEcu, codec: EcuCodec | None = None,
-                 record: Record | None = None):
+                 recording: EcuRecording | None = None):
         self.bus, self.ecu = bus, ecu
         self.codec = codec or EcuCodec()
-        self.record = record
+        self.recording = recording
         self.duties = np.zeros(4)
         self.frames_out = 0
         m = self.codec.matrix
@@ -62,8 +62,8 @@ class EcuNode:
         """One period at ``t``: read what came, decide, send the command."""
         self.drain(t)
         self.send(t, self.ecu.step(t))
-        if self.record is not None:
-            self.record.add(t, self.ecu.x_set, self.ecu.seen, self.duties, self.ecu.phase)
+        if self.recording is not None:
+            self.recording.add(t, self.ecu.x_set, self.ecu.seen, self.duties, self.ecu.phase)
 
     def send(self, t: float, duties: np.ndarray) -> None:
         """The command frame(s) carrying ``duties``, with counter and CRC."""

@@ -1,6 +1,6 @@
 """What the ECU is told to do: a timeline of position set-points and gear shifts.
 
-From the command line (``--setpoint MM``, ``--shifts N``) or a small TOML profile::
+From the command line (``--setpoint MM``, ``--shifts N``) or a small TOML program file::
 
     [shift]              # optional: the clutching cycle's positions (mm) and times (s)
     x_kiss_mm = 6.0
@@ -43,20 +43,20 @@ def shifts(n: int, first: float = 0.2) -> list[Step]:
     return [Step(first) for _ in range(n)]
 
 
-_SHIFT_KEYS = {  # profile key -> (ShiftParams field, factor to SI)
+_SHIFT_KEYS = {  # program key -> (ShiftParams field, factor to SI)
     "x_open_mm": ("x_open", 1e-3), "x_kiss_mm": ("x_kiss", 1e-3), "t_hold": ("t_hold", 1.0),
     "t_slow": ("t_slow", 1.0), "x_reached_mm": ("x_reached", 1e-3), "p_vented_bar": ("p_vented", 1e5),
 }
 
 
-def load_profile(path: str | Path) -> tuple[list[Step], ShiftParams]:
-    """Read a profile file; every mistake is a ConfigError naming the file and key."""
+def load_program(path: str | Path) -> tuple[list[Step], ShiftParams]:
+    """Read a program file; every mistake is a ConfigError naming the file and key."""
     path = Path(path)
-    return parse_profile(path, read_toml(path, "ECU profile"))
+    return parse_program(path, read_toml(path, "ECU program"))
 
 
-def parse_profile(path: str | Path, doc: dict) -> tuple[list[Step], ShiftParams]:
-    """A profile already read from TOML (a scenario file's ``[ecu]`` table, say)."""
+def parse_program(path: str | Path, doc: dict) -> tuple[list[Step], ShiftParams]:
+    """A program already read from TOML (a scenario file's ``[ecu]`` table, say)."""
     path = Path(path)
     unknown = set(doc) - {"shift", "step"}
     if unknown:
@@ -74,7 +74,7 @@ def _steps(path: Path, raw) -> list[Step]:
     if not isinstance(raw, list) or not raw:
         raise ConfigError(f"{path}: step must be a non-empty array of tables ([[step]])")
     if len(raw) > MAX_STEPS:
-        raise ConfigError(f"{path}: {len(raw)} steps, more than the {MAX_STEPS} a profile may have")
+        raise ConfigError(f"{path}: {len(raw)} steps, more than the {MAX_STEPS} a program may have")
     steps = []
     for k, entry in enumerate(raw):
         where = f"step[{k}]"

@@ -31,7 +31,7 @@ class WatchParams:
 
 
 @dataclass(frozen=True)
-class Fault:
+class LatchedFault:
     """Why the ECU stopped: ``kind`` is sensor-timeout, protection, implausible-pressure or
     implausible-position."""
 
@@ -51,14 +51,14 @@ class FaultWatch:
 
     def __init__(self, params: WatchParams, t0: float):
         self.params = params
-        self.fault: Fault | None = None
+        self.fault: LatchedFault | None = None
         self._t0 = t0
         self._last: dict[str, float] = {}  # arrival of each watched signal's newest valid frame
         self._failures: dict[str, int] = {}
 
     def _latch(self, kind: str, t: float, detail: str) -> None:
         if self.fault is None:
-            self.fault = Fault(kind, t, detail)
+            self.fault = LatchedFault(kind, t, detail)
 
     def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
         """A valid frame (end-to-end check passed) carrying ``values``, SI, plant names."""

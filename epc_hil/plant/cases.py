@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 
+from epc_hil.errors import ConfigError
 from epc_hil.plant.profile import Profile
 from epc_hil.plant.state import D_NOMINAL, M_CH, N_STATES, P_CH, X_PST
 
@@ -66,3 +67,11 @@ CASES = {c.name: c for c in (
         (1.55, (0.0, 0.0, 0.0, 0.0)),
     ]), INITIAL_STATES["engaged"], 1.6),
 )}
+
+
+def initial_state(name: str) -> np.ndarray:
+    """The named initial state (``INITIAL_STATES``); an unknown name is the user's error."""
+    try:
+        return INITIAL_STATES[name]
+    except KeyError:
+        raise ConfigError(f"initial state {name!r}: not one of {', '.join(INITIAL_STATES)}") from None

@@ -18,14 +18,12 @@ from pathlib import Path
 import can
 import numpy as np
 
-from epc_hil.codec import EcuCodec, PlantCodec
+from epc_hil.codec import EcuCodec
 from epc_hil.codec.database import Matrix, load
-from epc_hil.plant.params import load_params
+from epc_hil.emulator import Emulator
 from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
-from epc_hil.runtime import build
-from epc_hil.runtime.build import DEFAULT_INITIAL, initial_state, make_stepper, open_link
+from epc_hil.runtime.bus import bus_opener
 from epc_hil.runtime.clock import RealTimeClock, use_fifo_scheduling
-from epc_hil.runtime.loop import Emulator
 from epc_hil.runtime.summary import Histogram
 
 MD_ON = 0.6  # duty of the valve the peer switches; u_term_sl is then about 0.6 * U_sup
@@ -106,9 +104,8 @@ def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
 def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str) -> dict:
     """The emulator on the bus for ``duration`` s with the ECU peer commanding it."""
     matrix = with_voltages_every(load(), period)
-    stepper = make_stepper(solver, load_params(), initial_state(DEFAULT_INITIAL))
-    emulator = Emulator(open_link(open_bus, lambda t, text: None), PlantCodec(matrix, seed=0),
-                        stepper, RealTimeClock(period))
+    emulator = Emulator(open_bus, matrix=matrix, solver=solver, period=period, clock="realtime", seed=0,
+                        report=lambda t, text: None)
     bus = emulator.link.bus.channel_info
     peer = EcuPeer(open_bus, matrix)
     peer.start()
@@ -131,11 +128,9 @@ def in_user_mode_linux() -> bool:
     return cpuinfo.exists() and "User Mode Linux" in cpuinfo.read_text()
 
 
-def bus_opener(namespace) -> Callable[[], can.BusABC]:
+def bench_bus(namespace) -> Callable[[], can.BusABC]:
     """The bus of the python-can options given, python-can's ``virtual`` bus if none."""
-    if "interface" not in namespace and "channel" not in namespace:
-        namespace.interface, namespace.channel = "virtual", "epc-hil-bench"
-    return build.bus_opener(namespace)
+    return bus_opener(namespace, default={"interface": "virtual", "channel": "epc-hil-bench"})
 
 
 def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: float = 1e-3,

@@ -117,6 +117,3 @@ class VirtualClock:
         self._k += 1
         return False
 
-
-def make_clock(kind: str, period: float) -> RealTimeClock | VirtualClock:
-    return {"realtime": RealTimeClock, "virtual": VirtualClock}[kind](period)

@@ -1,4 +1,4 @@
-"""What the period loop asks of a fault scenario.
+"""What the period loop asks of a fault scenario, and of the other parts it runs.
 
 The loop calls the scenario once per period with the simulated time; the scenario acts only
 through the disturbance vector ``d``, the live parameters ``Stepper.p``, the sensor fault
@@ -35,3 +35,25 @@ class ScenarioHook(Protocol):
 
     def trigger(self, t: float, event: int) -> None:
         """A scenario event requested by the test host's control frame."""
+
+
+class Component:
+    """A further part of the period loop, beside the plant's codec: a J1939 network management
+    node, a watcher of the run. The loop calls every component at every boundary, in the
+    order given; each hook here does nothing, so a component overrides only what it needs."""
+
+    def receive(self, msg, t_bus: float) -> bool:
+        """A frame drained at the boundary ``t_bus``, before the codec sees it; True keeps it
+        from the codec (a frame addressed to this component)."""
+        return False
+
+    def boundary(self, loop, t: float) -> None:
+        """The boundary at simulated time ``t``, after the frames were drained and before the
+        command is taken: ``loop`` is the ``PeriodLoop`` (its stepper, codec, status)."""
+
+    def frames_due(self, t_bus: float) -> list:
+        """Frames to send at this boundary, after the plant's; bus faults act on them too."""
+        return []
+
+    def close(self, loop) -> None:
+        """The run is over; the bus is still open."""

@@ -1,15 +1,16 @@
-"""The emulator: one period of the HIL loop, repeated on a clock.
+"""The period loop: one period of the HIL loop, repeated on a clock.
 
-Each period, at its boundary t_k: drain the bus → newest valid command → scenario → signals of
-the state at t_k → sensor faults → frames due at t_k → bus faults → bus, then advance the
-plant to t_k+1. A command received during period k is drained at t_k+1 and drives the plant
+Each period, at its boundary t_k: drain the bus → requests queued from other threads →
+newest valid command → scenario → signals of the state at t_k → sensor faults → frames due
+at t_k → bus faults → bus, then advance the plant to t_k+1. A command received during period k is drained at t_k+1 and drives the plant
 over period k+1, so the frames due at t_k+2, the end of period k+1, show its effect (the
 terminal voltages, which follow the duty at once, already at t_k+1). See docs/runtime.md.
 """
 
 import time
-from collections import Counter
-from collections.abc import Callable
+from collections import Counter, deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from epc_hil.errors import EpcHilError, SimulationError
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
-from epc_hil.runtime.hook import ScenarioHook
+from epc_hil.runtime.hook import Component, ScenarioHook
 from epc_hil.runtime.log import FrameLog, PlantTrace
 from epc_hil.runtime.summary import Histogram
 from epc_hil.solver.base import Stepper
@@ -27,8 +28,15 @@ RUNNING, PAUSED, STOPPED, FAULT = "Running", "Paused", "Stopped", "Fault"
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 
 
-class Emulator:
-    """The plant behind its codec on a bus, one ``step`` per period of ``clock``."""
+class PeriodLoop:
+    """The plant behind its codec on a bus, one ``step`` per period of ``clock``.
+
+    ``components`` are further parts of the loop (``hook.Component``: a network management
+    node, say), called at every boundary in their order. ``request`` is the one way another
+    thread changes a running loop: what it asks is done at the next boundary, in the loop's
+    thread. ``epc_hil.Emulator`` builds a loop from names and files.
+    """
+
 
     def __init__(
         self,
@@ -40,11 +48,14 @@ class Emulator:
         scenario: ScenarioHook | None = None,
         frame_log: FrameLog | None = None,
         trace: PlantTrace | None = None,
+        components: Sequence[Component] = (),
     ):
         self.link, self.codec, self.stepper, self.clock = link, codec, stepper, clock
         self.period = clock.period
         self.d = (D_NOMINAL if d is None else d).astype(float).copy()
         self.scenario, self.frame_log, self.trace = scenario, frame_log, trace
+        self.components = list(components)
+        self._requests: deque[tuple[Callable[[], object], Future]] = deque()
         if scenario is not None:
             scenario.start(stepper, codec, self.d)
         self._x0, self._t0 = stepper.x.copy(), stepper.t
@@ -55,11 +66,12 @@ class Emulator:
         self.frames_out: Counter[str] = Counter()
         self.lateness, self.execution = Histogram(), Histogram()
         self.u = np.zeros(N_INPUTS)
-        self.signals: np.ndarray | None = None
+        self.plant_signals: np.ndarray | None = None  # the plant's at the last boundary
+        self.signals: np.ndarray | None = None  # as the sensors reported them (sensor faults)
         self.last_timing = (0.0, 0.0)  # the last period's lateness and execution time, s
         # Called with the emulator after each period's timed part (live views, streams): their
         # time is outside the execution figure, and they must not block.
-        self.observers: list[Callable[["Emulator"], None]] = []
+        self.observers: list[Callable[["PeriodLoop"], None]] = []
         self._stop_reason: str | None = None
         self._final_state = STOPPED  # FAULT when the plant left its physical domain
         self._closed = False
@@ -68,31 +80,44 @@ class Emulator:
 
     # -- one period ---------------------------------------------------------------------------
 
-    def step(self) -> None:
+    def step(self, advance: bool = True) -> None:
+        """One period; ``advance=False`` ends a run at this boundary: everything but the plant's
+        advance to the next one."""
         lateness = self.clock.wait()
         started = time.perf_counter()
         # The bus lives on the clock's boundaries, which go on while the plant is paused; the
         # plant and the scenario live on simulated time.
         t_bus, t = self.clock.deadline, self.stepper.t
+        components = self.components
         for msg in self.link.drain(t_bus):
-            self.codec.receive(msg, t_bus)
+            for component in components:
+                if component.receive(msg, t_bus):
+                    break
+            else:
+                self.codec.receive(msg, t_bus)
             self._log(msg, is_rx=True)
+        if self._requests:
+            self._serve_requests()
+        for component in components:
+            component.boundary(self, t)
         self._obey(t)
         self.u, self.timed_out = self.codec.command(t_bus)
         if self.scenario is not None:
             self.scenario.step(t, self.d)
-        signals = self.stepper.signals(self.u, self.d)
+        signals = self.plant_signals = self.stepper.signals(self.u, self.d)
         if self.scenario is not None:
             signals = self.scenario.sense(t, signals)
         self.signals = signals
         self._measure_rtf()
         frames = self.codec.frames_due(t_bus, signals, self.status())
+        for component in components:
+            frames += component.frames_due(t_bus)
         if self.scenario is not None:
             frames = self.scenario.transmit(t, frames)
         self._send(t_bus, frames)
         if self.trace is not None:
             self.trace.sample(t, self.stepper.x, self.u, self.d)
-        if not self.paused:
+        if advance and not self.paused:
             self.stepper.advance(self.u, self.d, self.period)
         execution = time.perf_counter() - started
         self.execution.add(execution)
@@ -103,17 +128,46 @@ class Emulator:
         for observe in self.observers:
             observe(self)
 
+    # -- what may change at a boundary --------------------------------------------------------
+
+    def request(self, action: Callable[[], object]) -> Future:
+        """Do ``action()`` at the next boundary, in the loop's thread (safe from any thread);
+        the future holds its result or its exception."""
+        future: Future = Future()
+        self._requests.append((action, future))
+        return future
+
+    def _serve_requests(self) -> None:
+        while self._requests:
+            action, future = self._requests.popleft()
+            try:
+                future.set_result(action())
+            except Exception as exc:  # the asking thread sees it; the loop goes on
+                future.set_exception(exc)
+
+    def pause(self) -> None:
+        """Hold the plant; the bus and the status frames go on."""
+        self.paused = True
+
+    def resume(self) -> None:
+        self.paused = False
+
+    def reset(self) -> None:
+        """A power cycle: the plant back to its start, the codec's counters and timeout anew."""
+        t = self.stepper.t
+        self.stepper.reset(self._x0, t)
+        self.codec.reset()
+        self._t_reset = t
+
     def _obey(self, t: float) -> None:
         """The test host's control frame: run, pause, reset (a power cycle), scenario event."""
         for req in self.codec.pop_requests():
             if req.request == "Run":
-                self.paused = False
+                self.resume()
             elif req.request == "Pause":
-                self.paused = True
+                self.pause()
             elif req.request == "Reset":
-                self.stepper.reset(self._x0, t)
-                self.codec.reset()
-                self._t_reset = t
+                self.reset()
             elif req.request == "TriggerEvent" and self.scenario is not None:
                 self.scenario.trigger(t, req.event_id)
 
@@ -132,7 +186,7 @@ class Emulator:
     def run(
         self,
         duration: float = float("inf"),
-        on_status: Callable[["Emulator"], None] | None = None,
+        on_status: Callable[["PeriodLoop"], None] | None = None,
         status_every: float = 0.5,
     ) -> dict:
         """Run ``duration`` s of simulated time or until ``stop``; close the logs; the summary."""
@@ -149,9 +203,7 @@ class Emulator:
                     on_status(self)
                     next_status += status_every
         except BaseException as exc:
-            self._stop_reason = self._stop_reason or f"{type(exc).__name__}: {exc}"
-            if isinstance(exc, SimulationError):
-                self._final_state = FAULT
+            self.ended_by(exc)
             try:
                 self.close()
             except EpcHilError as late:  # a log that failed too: said after the first error
@@ -167,6 +219,12 @@ class Emulator:
         self.stepper.signals(self.u, self.d)
         self.stepper.advance(self.u, self.d, self.period)
         self.stepper.reset(x, t)
+
+    def ended_by(self, exc: BaseException) -> None:
+        """What stopped the run, for the summary and the last status frame."""
+        self._stop_reason = self._stop_reason or f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, SimulationError):
+            self._final_state = FAULT
 
     def stop(self, reason: str) -> None:
         """End the run after the current period (safe to call from a signal handler)."""
@@ -188,6 +246,8 @@ class Emulator:
                         sink.close()
                     except EpcHilError as exc:
                         failures.append(exc)
+            for component in self.components:
+                component.close(self)
             self.link.close()
         if failures:
             raise failures[0]
@@ -224,6 +284,7 @@ class Emulator:
         }
 
     def summary(self) -> dict:
+        """The run's figures, as ``summary.format_summary`` prints them."""
         wall = time.perf_counter() - self._wall0
         simulated = self.stepper.t - self._t0
         return {

@@ -11,13 +11,16 @@ the virtual clock, and of the offline runner alike. Each period, at the boundary
    expectations and to the condition triggers;
 3. ``transmit(t, frames)``: the bus faults filter the frames to send.
 
+``apply`` and ``clear`` inject and clear faults at run time, as a file's events would.
 ``finish(t)`` closes the run and gives the verdicts. Every applied and cleared fault is a
-``Record`` in ``records``, goes to ``on_event`` and to the ``epc_hil.scenarios`` logger;
+``FaultRecord`` in ``records``, goes to ``on_event`` and to the ``epc_hil.scenarios`` logger;
 ``fault_bits`` is the status frame's active-fault field (bit i: ``GROUPS[i]``).
 """
 
 import logging
+import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -25,7 +28,7 @@ from epc_hil.errors import ConfigError, SignalDomainError
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, SIGNAL_NAMES, STATE_NAMES, T_AMB, X_PST
-from epc_hil.scenarios.faults import GROUPS, Fault, FaultContext, FaultParamError
+from epc_hil.scenarios.faults import FAULTS, GROUPS, Fault, FaultContext, FaultParamError
 from epc_hil.scenarios.format import Event, Scenario, Start
 from epc_hil.scenarios.variables import Sample
 from epc_hil.scenarios.verdicts import Monitor, Verdict
@@ -35,20 +38,22 @@ _EPS = 1e-9  # s
 
 
 @dataclass(frozen=True)
-class Record:
+class FaultRecord:
+    """A fault applied, cleared or run out, when and why."""
+
     t: float
     action: str  # apply, clear, expire
     id: str
     fault: str
     params: dict
-    cause: str  # "at 0.3 s", "when x_pst > 0.010", "on host trigger 3", "after 0.2 s" (a duration)
+    cause: str  # "at 0.3 s", "when x_pst > 0.010", "on host trigger 3", "after 0.2 s" (a duration), "on request"
 
     def __str__(self):
         params = ", ".join(f"{k}={v!r}" for k, v in self.params.items())
         return f"{self.t:9.4f} s  {self.action:6} {self.id} ({self.fault}{': ' + params if params else ''}) {self.cause}"
 
 
-def initial_state(start: Start, p: np.ndarray) -> np.ndarray:
+def start_state(start: Start, p: np.ndarray) -> np.ndarray:
     """The named initial state with the file's overrides. When the chamber pressure or the
     piston position is changed but not the gas mass, the mass is set for air at ambient
     temperature in the new volume (eqs. 23, 26), so that a start is not a hidden temperature step."""
@@ -69,6 +74,32 @@ def check_faults(scenario: Scenario, ctx: FaultContext) -> None:
                 event.make_fault().validate(ctx)
             except FaultParamError as exc:
                 raise ConfigError(f"{scenario.path}: {event.key}.{exc.key}: {exc}") from None
+
+
+def fault_event(fault: str, params: dict, id: str, duration: float | None, ctx: FaultContext) -> Event:
+    """A fault to apply at run time, checked as a scenario file's event is (its parameters,
+    then against the plant and the bus in ``ctx``); errors name the fault and the key."""
+    kind = FAULTS.get(fault)
+    if kind is None:
+        raise ConfigError(f"unknown fault {fault!r} (see epc-hil scenarios list --faults)")
+    if duration is not None and not (isinstance(duration, (int, float)) and math.isfinite(duration)
+                                     and duration > 0):
+        raise ConfigError(f"{fault}: duration: {duration!r} is not a positive number of seconds")
+    event = Event(key=fault, id=id, at=None, when=None, trigger=None, kind=kind, params=dict(params),
+                  clear=None, duration=duration)
+    try:
+        event.make_fault().validate(ctx)
+    except FaultParamError as exc:
+        raise ConfigError(f"{fault}: {exc.key}: {exc}") from None
+    return event
+
+
+def live_scenario(d: np.ndarray, period: float) -> Scenario:
+    """The scenario of a run that has none, for faults injected at run time: no events, no
+    expectations, no end."""
+    return Scenario(path=Path("<run time>"), name="run-time faults", description="faults injected at run time",
+                    duration=math.inf, period=period, start=Start("engaged", {}, d.copy()), commands=(),
+                    events=(), expectations=(), ecu=None)
 
 
 @dataclass
@@ -94,7 +125,7 @@ class ScenarioRun:
         self.due: list[Event] = []  # condition and host triggers to fire at the next boundary
         self.active: list[_Active] = []
         self.fired: dict[str, float] = {}
-        self.records: list[Record] = []
+        self.records: list[FaultRecord] = []
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
         self.fault_bits = 0
         self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
@@ -104,12 +135,17 @@ class ScenarioRun:
         against the plant's parameters and the codec's messages before the first period.
         ``codec`` offers ``command(t)``, ``sent_messages``, ``message_of(frame)`` and
         ``apply_tx(settings)`` as ``epc_hil.codec.plant_side.PlantCodec`` does."""
-        self.stepper, self.codec = stepper, codec
-        stepper.reset(initial_state(self.scenario.start, stepper.p), 0.0)
+        stepper.reset(start_state(self.scenario.start, stepper.p), 0.0)
         d[:] = self.scenario.start.d
+        self.attach(stepper, codec, d)
+        check_faults(self.scenario, self.ctx)
+
+    def attach(self, stepper, codec, d: np.ndarray) -> None:
+        """Act on ``stepper``, ``codec`` and ``d`` from their present state on (``start``
+        without the reset: a run that gets its first fault at run time)."""
+        self.stepper, self.codec = stepper, codec
         self.ctx = FaultContext(d=d, p=stepper.p, p_base=stepper.p.copy(), messages=codec.sent_messages,
                                 message_of=codec.message_of)
-        check_faults(self.scenario, self.ctx)
 
     # -- 1. the period boundary ----------------------------------------------------------
 
@@ -126,7 +162,9 @@ class ScenarioRun:
             self.waiting = [e for e in self.waiting if id(e) not in fired]
             self.on_trigger = [e for e in self.on_trigger if id(e) not in fired]
             for event in sorted(due, key=lambda e: self._order[id(e)]):
-                self._fire(event, t)
+                self._fire(event, t, f"at {event.at:g} s" if event.at is not None
+                           else f"when {event.when.text}" if event.when is not None
+                           else f"on host trigger {event.trigger}")
         ctx = self.ctx
         ctx.d = d
         np.copyto(d, self.scenario.start.d)
@@ -141,10 +179,22 @@ class ScenarioRun:
         fire at the next ``step`` (the loop asks before the step of the same boundary)."""
         self.due.extend(e for e in self.on_trigger if e.trigger == event and e not in self.due)
 
-    def _fire(self, event: Event, t: float) -> None:
+    def apply(self, event: Event, t: float) -> None:
+        """Apply the fault of ``event`` (``fault_event``) now, at the boundary ``t``; it acts from
+        this boundary on (call it before ``step``)."""
+        if any(a.event.id == event.id for a in self.active):
+            raise ConfigError(f"a fault with id {event.id!r} is already active")
+        self._fire(event, t, "on request")
+
+    def clear(self, id: str, t: float) -> bool:
+        """Clear the active fault ``id`` now; False if none is active by that id."""
+        found = [a for a in self.active if a.event.id == id]
+        for a in found:
+            self._stop(a, t, "clear", "on request")
+        return bool(found)
+
+    def _fire(self, event: Event, t: float, cause: str) -> None:
         self.fired[event.id] = t
-        cause = (f"at {event.at:g} s" if event.at is not None
-                 else f"when {event.when.text}" if event.when is not None else f"on host trigger {event.trigger}")
         if event.kind is None:
             for a in [a for a in self.active if a.event.id == event.clear]:
                 self._stop(a, t, "clear", cause)
@@ -152,14 +202,14 @@ class ScenarioRun:
         fault = event.make_fault()
         fault.start(self.ctx, t)
         self.active.append(_Active(event, fault, t))
-        self._record(Record(t, "apply", event.id, event.kind.name, event.params, cause))
+        self._record(FaultRecord(t, "apply", event.id, event.kind.name, event.params, cause))
 
     def _stop(self, a: _Active, t: float, action: str, cause: str) -> None:
         self.active.remove(a)
         a.fault.stop(self.ctx)
-        self._record(Record(t, action, a.event.id, a.event.kind.name, a.event.params, cause))
+        self._record(FaultRecord(t, action, a.event.id, a.event.kind.name, a.event.params, cause))
 
-    def _record(self, record: Record) -> None:
+    def _record(self, record: FaultRecord) -> None:
         self.records.append(record)
         self.fault_bits = 0
         for a in self.active:

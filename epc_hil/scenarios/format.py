@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from epc_hil.ecu.program import Step, parse_profile
+from epc_hil.ecu.program import Step, parse_program
 from epc_hil.ecu.shift import ShiftParams
 from epc_hil.errors import ConfigError
 from epc_hil.files import read_toml
@@ -166,7 +166,7 @@ def parse_scenario(data: dict, path: Path) -> Scenario:
             r.fail("ecu", "must be a table")
         if "commands" in data:
             r.fail("ecu", "the reference ECU plays the ECU's part: no [[commands]] beside it")
-        ecu = parse_profile(f"{path}: ecu", ecu)
+        ecu = parse_program(f"{path}: ecu", ecu)
     events = _events(r, data, duration)
     return Scenario(
         path=path,

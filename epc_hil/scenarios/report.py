@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 
 from epc_hil.files import write_file
-from epc_hil.scenarios.engine import Record
+from epc_hil.scenarios.engine import FaultRecord
 from epc_hil.scenarios.format import Scenario
 from epc_hil.scenarios.verdicts import Verdict
 
@@ -16,7 +16,7 @@ from epc_hil.scenarios.verdicts import Verdict
 class Outcome:
     scenario: Scenario
     verdicts: list[Verdict]
-    records: list[Record]
+    records: list[FaultRecord]
     t_end: float  # s of simulated time the run reached
     error: str | None = None  # why the run stopped early (the plant left its domain, say)
 

@@ -5,15 +5,13 @@ from pathlib import Path
 from epc_hil.codec.database import Matrix
 from epc_hil.errors import ConfigError
 from epc_hil.paths import SCENARIOS_DIR as EXAMPLES
-from epc_hil.plant.cases import INITIAL_STATES
+from epc_hil.plant.params import Params, load_params
 from epc_hil.plant.state import D_NOMINAL
-from epc_hil.runtime.build import make_stepper
 from epc_hil.runtime.log import PlantTrace
-from epc_hil.scenarios.closed_loop import run_closed_loop
-from epc_hil.scenarios.engine import ScenarioRun, check_faults
+from epc_hil.scenarios.engine import check_faults
 from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
-from epc_hil.scenarios.offline import run_offline, sent_messages
+from epc_hil.scenarios.offline import sent_messages
 from epc_hil.scenarios.report import Outcome, summary_lines, write_json, write_junit
 
 
@@ -28,11 +26,6 @@ def scenario_files(paths) -> list[Path]:
     if not files:
         raise ConfigError(f"no scenario files in {', '.join(map(str, paths or [EXAMPLES]))}")
     return files
-
-
-def offline_stepper(params, solver: str = "realtime"):
-    """The plant stepper of a scenario run, as live runs build it (the scenario sets the state)."""
-    return make_stepper(solver, params, INITIAL_STATES["engaged"])
 
 
 def check(path, p, messages: frozenset[str]) -> Scenario:
@@ -59,24 +52,23 @@ def timeline(scenario: Scenario) -> list[str]:
     return lines
 
 
-def run_scenario(scenario: Scenario, stepper, matrix: Matrix | None = None, on_event=None,
-                 trace: PlantTrace | None = None) -> Outcome:
-    """Run on the virtual clock: against the reference ECU on an in-process bus if the file
-    has an ``[ecu]`` program, else with its ``[[commands]]`` playing the ECU; ``trace``
-    records the plant (and is closed at the end)."""
-    if scenario.ecu is not None:
-        return run_closed_loop(scenario, stepper, matrix, on_event=on_event, trace=trace)
-    try:
-        on_period = None if trace is None else (lambda t, x, u, d, sensed: trace.sample(t, x, u, d))
-        return run_offline(scenario, stepper, matrix, on_event=on_event, on_period=on_period)
-    finally:
-        if trace is not None:
-            trace.close()
+def run_scenario(scenario: Scenario, params=None, solver="realtime", matrix: Matrix | None = None,
+                 on_event=None, trace: PlantTrace | None = None) -> Outcome:
+    """Run on the virtual clock: against the reference ECU on a private in-process bus if the
+    file has an ``[ecu]`` program, else offline with its ``[[commands]]`` playing the ECU;
+    ``trace`` records the plant (and is closed at the end)."""
+    from epc_hil.emulator import Emulator  # the plant: only for the commands that run one
+
+    bus = None if scenario.ecu is not None else False
+    with Emulator(bus, matrix=matrix, params=params, solver=solver, scenario=scenario, on_event=on_event,
+                  trace=trace) as emulator:
+        return emulator.run_scenario()
 
 
-def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None, junit_path=None,
-              trace: tuple[str, float, str] | None = None, echo=print) -> list[Outcome]:
-    """Run each file on a fresh stepper; print events and verdicts; write the reports.
+def run_files(paths, params=None, solver="realtime", matrix: Matrix | None = None, json_path=None,
+              junit_path=None, trace: tuple[str, float, str] | None = None, echo=print) -> list[Outcome]:
+    """Run each file on a fresh plant of ``params`` (a ``Params``, or a file overriding
+    Table 7); print events and verdicts; write the reports.
 
     ``trace`` is (path, interval, option) of a CSV trace of the plant of a single file. Every
     file is read and checked before the trace is opened and the first runs; a scenario whose
@@ -85,16 +77,15 @@ def run_files(paths, make_stepper, matrix: Matrix | None = None, json_path=None,
     if trace is not None and len(files) != 1:
         raise ConfigError(f"a plant trace records one scenario, not {len(files)}")
     scenarios = [load_scenario(path) for path in files]
-    first = make_stepper()
+    params = params if isinstance(params, Params) else load_params(overrides=params)
     messages = sent_messages(matrix)
     for scenario in scenarios:
-        check_faults(scenario, FaultContext(d=D_NOMINAL.copy(), p=first.p.copy(), p_base=first.p, messages=messages))
+        check_faults(scenario, FaultContext(d=D_NOMINAL.copy(), p=params.p.copy(), p_base=params.p, messages=messages))
     trace = PlantTrace(*trace) if trace is not None else None
     outcomes = []
-    for n, (path, scenario) in enumerate(zip(files, scenarios)):
+    for path, scenario in zip(files, scenarios):
         echo(f"== {scenario.name} ({path}): {scenario.description}")
-        outcome = run_scenario(scenario, first if n == 0 else make_stepper(), matrix,
-                               on_event=lambda r: echo(str(r)), trace=trace)
+        outcome = run_scenario(scenario, params, solver, matrix, on_event=lambda r: echo(str(r)), trace=trace)
         outcomes.append(outcome)
         for line in summary_lines(outcome):
             echo(line)
@@ -109,11 +100,8 @@ def write_reports(outcomes: list[Outcome], json_path=None, junit_path=None) -> N
         write_junit(outcomes, junit_path)
 
 
-def finish_run(run: ScenarioRun, t_end: float, json_path=None, junit_path=None, echo=print,
-               error: Exception | None = None) -> Outcome:
-    """Close a run the period loop drove (``epc-hil run --scenario``): verdicts and reports;
-    ``error`` is what ended it early."""
-    outcome = Outcome(run.scenario, run.finish(t_end), run.records, t_end, None if error is None else str(error))
+def report_outcome(outcome: Outcome, json_path=None, junit_path=None, echo=print) -> Outcome:
+    """Print a run's verdicts and write its reports (``epc-hil run --scenario``)."""
     for line in summary_lines(outcome):
         echo(line)
     write_reports([outcome], json_path, junit_path)

@@ -11,7 +11,7 @@ LABEL_GAP = 0.015  # of the time axis: closer phase changes share the first one'
 COLUMNS = ("t", "x_set", "x_pst", "p_ch") + CURRENTS + INPUT_NAMES
 
 
-class Record:
+class EcuRecording:
     """Rows of COLUMNS (SI; NaN where a value was not known yet) and the phase changes."""
 
     def __init__(self):
