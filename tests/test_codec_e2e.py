@@ -146,10 +146,10 @@ def test_custom_crc_agrees_with_the_bitwise_definition(polynomial, init, xorout,
 
 def judged(protection, counters, gaps=None):
     """Outcomes of frames carrying ``counters``; ``gaps[k]`` cycles without a frame before frame k."""
-    check, out = Check(protection), []
+    check, out, t = Check(protection, cycle_time=0.01), [], 0.0
     for k, counter in enumerate(counters):
-        check.elapse(1 + (gaps or {}).get(k, 0))
-        out.append(check.judge(counter))
+        t += 0.01 * (1 + (gaps or {}).get(k, 0))
+        out.append(check.frame(sealed(protection, counter), t))
     return out
 
 

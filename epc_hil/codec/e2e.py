@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 
 import e2e as autosar
 
-# Outcomes of the counter check; the receiver counts one per frame that passed its CRC.
+# Outcomes of the check; the receiver counts one per protected frame of the right length.
+CRC_ERROR = "crc_error"  # CRC, or a counter or data ID nibble the profile does not allow
 COUNTER_OK = "ok"  # in sequence, or the first frame (profile 1 and 2 INITIAL)
 COUNTER_SOME_LOST = "counter_some_lost"  # frames lost, within the allowed jump: applied (OKSOMELOST)
 COUNTER_SYNC = "counter_sync"  # in sequence again, continuity not yet confirmed: not applied (SYNC)
@@ -118,8 +119,10 @@ class Standard(Protection):
     _calls: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        options = {} if self.mode is None else {"data_id_mode": self.mode}
-        if self.profile != "P02":  # P02's header is at byte 0
+        # Only what differs from autosar-e2e's defaults (mode both, header at byte 0): a call
+        # without keywords costs less, and the check runs for every frame received.
+        options = {"data_id_mode": self.mode} if self.mode else {}
+        if self.layout.crc_byte:
             options["offset"] = self.layout.crc_byte
         object.__setattr__(self, "_calls", (*_LIBRARY[self.profile], options))
 
@@ -192,12 +195,17 @@ class Custom(Protection):
 class Check:
     """The receive side's state for one message: AUTOSAR's E2E_PxxCheck, run once per frame."""
 
-    __slots__ = ("params", "modulus", "cycle", "t_run", "last", "max_delta", "no_new", "sync")
+    __slots__ = ("params", "legacy", "modulus", "cycle", "valid", "counter_at", "t_run", "last", "max_delta",
+                 "no_new", "sync")
 
     def __init__(self, protection: Protection, cycle_time: float | None = None):
         self.params = protection.check
+        self.legacy = protection.check.legacy  # profiles 1 and 2: the runs of the check count
         self.modulus = protection.modulus
-        self.cycle = cycle_time if protection.check.legacy else None  # only profiles 1 and 2 count runs
+        self.cycle = cycle_time
+        self.valid = protection.valid
+        lay = protection.layout
+        self.counter_at = (lay.counter_byte, lay.counter_bit, (1 << lay.counter_bits) - 1)
         self.reset()
 
     def reset(self) -> None:
@@ -208,15 +216,20 @@ class Check:
         self.no_new = 0
         self.sync = 0
 
-    def arrived(self, t: float) -> None:
-        """A frame arrived at ``t``: the check runs for it and, as a receiver calling E2E_PxxCheck
-        every cycle would have, once for each cycle that brought no frame before it."""
-        if self.params.legacy:
+    def frame(self, payload: bytes | bytearray, t: float) -> str:
+        """The outcome of a frame of the right length that arrived at ``t``."""
+        if self.legacy:
+            # The check runs for this frame and, as a receiver calling E2E_PxxCheck every cycle
+            # would have, once for each cycle that brought no frame before it.
             missed = 0
             if self.cycle and self.t_run is not None:
                 missed = max(int((t - self.t_run) / self.cycle - 0.5), 0)  # cycles between, rounded
             self.t_run = t
             self.elapse(missed + 1)
+        if not self.valid(payload):
+            return CRC_ERROR
+        k, bit, mask = self.counter_at
+        return self.judge((payload[k] >> bit) & mask)
 
     def elapse(self, runs: int) -> None:
         """``runs`` runs of the check: one with this frame, the others without new data."""
@@ -227,12 +240,12 @@ class Check:
         """The outcome of a frame whose CRC passed and that carries ``counter``."""
         p = self.params
         if self.last is None:
-            if p.legacy:  # INITIAL: the first frame sets the reference and is applied
+            if self.legacy:  # INITIAL: the first frame sets the reference and is applied
                 self.last, self.max_delta = counter, p.max_delta
                 return COUNTER_OK
             self.last = self.modulus - 1  # as CheckInit: a sender's first counter 0 is in sequence
         delta = (counter - self.last) % self.modulus
-        if not p.legacy:
+        if not self.legacy:
             self.last = counter
             if delta == 0:
                 return COUNTER_REPEATED

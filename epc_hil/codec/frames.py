@@ -17,7 +17,7 @@ import numpy as np
 
 from epc_hil.codec.database import Binding, Matrix, Message, j1939_pgn
 from epc_hil.codec.e2e import (COUNTER_OK, COUNTER_REPEATED, COUNTER_SKIPPED, COUNTER_SOME_LOST, COUNTER_SYNC,
-                               Check)
+                               CRC_ERROR, Check)
 from epc_hil.codec.layout import join
 from epc_hil.errors import EpcHilError
 
@@ -28,7 +28,6 @@ UNKNOWN_ID = "unknown_id"
 NOT_FOR_US = "not_for_us"  # a frame of the matrix this side does not listen to
 NOT_DATA = "not_data"  # remote and error frames
 WRONG_LENGTH = "wrong_length"
-CRC_ERROR = "crc_error"  # CRC, or a counter or data ID nibble the profile does not allow
 OUTCOMES = (OK, CLAMPED, UNKNOWN_ID, NOT_FOR_US, NOT_DATA, WRONG_LENGTH, CRC_ERROR,
             COUNTER_REPEATED, COUNTER_SKIPPED, COUNTER_SOME_LOST, COUNTER_SYNC)
 PROTECTION_ERRORS = (WRONG_LENGTH, CRC_ERROR, COUNTER_REPEATED, COUNTER_SKIPPED)
@@ -103,15 +102,10 @@ class Receiver:
         data = msg.data
         if data is None or len(data) != box.message.length:
             return self._count(WRONG_LENGTH)
-        e2e = box.message.e2e
-        if e2e is not None:
-            box.check.arrived(t)
-            if not e2e.valid(data):
-                return self._count(CRC_ERROR)
-            verdict = box.check.judge(e2e.counter(data))
-            if verdict not in _APPLIED:
-                return self._count(verdict)
-            outcome = verdict
+        if box.check is not None:
+            outcome = box.check.frame(data, t)
+            if outcome not in _APPLIED:
+                return self._count(outcome)
         else:
             outcome = OK
         le = int.from_bytes(data, "little")
