@@ -52,7 +52,9 @@ def test_a_failing_run_is_a_failed_run_with_its_verdicts(failing):
     results, _ = run(failing)
     assert [r.status for r in results] == ["passed", "failed"]
     failed = results[1]
-    assert [v["passed"] for v in failed.verdicts] == [False, False]
+    # At 6 bar: not the 5 bar the scenario states, the chamber past 5.01 bar, and with more air
+    # to give back it is still above 4 bar at the end of the supply's ramp down to 3 bar.
+    assert [v["passed"] for v in failed.verdicts] == [False, False, True, True, False, True]
     assert failed.verdicts[1]["margin"] < 0  # the chamber went past 5.01 bar
     t = report.tally(results)["supply-pressure-low"]
     assert (t.passed, t.failed, t.errors) == (1, 1, 0) and not t.ok(1.0) and t.ok(0.5)
