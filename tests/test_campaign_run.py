@@ -166,3 +166,34 @@ def test_the_nominal_gear_change_that_campaigns_vary_passes_on_the_nominal_plant
 
     outcome = run_scenario(load_scenario(SCENARIOS_DIR / "nominal" / "gear-shift.toml"), load_params())
     assert outcome.passed and all(v.margin > 0 for v in outcome.verdicts)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_command_cleanly_with_the_partial_report(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "partial.json"
+    proc = subprocess.Popen([sys.executable, "-m", "epc_hil", "campaign", str(SCENARIOS_DIR / "campaigns" / "supply-spread.toml"),
+                             "--jobs", "2", "--json", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stderr:  # the progress bar: a line per tenth when stderr is not a terminal
+        if " 6/60 runs" in line or " 12/60 runs" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 130, stderr
+    data = json.loads(out.read_text())
+    assert data["complete"] is False and 6 <= len(data["runs"]) < 60
+    assert all(r["status"] != "error" for r in data["runs"])  # the runs in flight finished
+    assert "interrupted after" in stdout
+
+
+@pytest.mark.slow
+def test_the_campaign_bench_gives_runs_per_second_the_speedup_and_the_real_time_factor(capsys):
+    assert main(["bench", "--campaign", "--campaign-runs", "2", "--jobs", "2", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)["campaign"]
+    assert r["one_worker"]["workers"] == 1 and r["n_workers"]["workers"] == 2
+    assert r["speedup"] == pytest.approx(r["n_workers"]["runs_per_s"] / r["one_worker"]["runs_per_s"])
+    rtf = r["closed_loop"]
+    assert rtf["periods"] == 2001 and rtf["rtf_cpu"] == pytest.approx(rtf["sim_seconds"] / rtf["cpu_s"])
