@@ -183,12 +183,16 @@ class Transmitter:
         self._rng = np.random.default_rng(seed)
         self._noise = self._rng.standard_normal(_NOISE_BATCH).tolist()
         self._noise_at = 0
+        self._applied: dict[str, dict] | None = None  # the settings last applied
 
     def message_of(self, frame: can.Message) -> str:
         return self._names.get(frame.arbitration_id, "")
 
     def apply(self, settings: dict[str, dict]) -> None:
         """Reset every message's ``TxSettings``, then set the given ones (by message name)."""
+        # The scenario engine hands over the settings every period; the same ones are in place.
+        if settings == self._applied:
+            return
         if unknown := set(settings) - set(self.outboxes):
             raise EpcHilError(f"transmit settings for {sorted(unknown)[0]!r}, which this side does not send")
         for name, box in self.outboxes.items():
@@ -199,6 +203,7 @@ class Transmitter:
             if fresh.counter not in _COUNTER_STEP:
                 raise EpcHilError(f"{name}: counter setting {fresh.counter!r} is not one of {', '.join(_COUNTER_STEP)}")
             vars(box.settings).update(vars(fresh))  # in place: holders of the object see it
+        self._applied = {name: dict(wanted) for name, wanted in settings.items()}
 
     def due(self, t: float) -> list[Outbox]:
         """The cyclic messages whose next slot has come at time ``t`` (at most one frame each).
