@@ -30,6 +30,7 @@ from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.hook import Component
 from epc_hil.runtime.log import FrameLog, PlantTrace, check_log_format
 from epc_hil.runtime.loop import PeriodLoop
+from epc_hil.runtime.virtual import LockstepBus
 from epc_hil.scenarios.engine import FaultRecord, ScenarioRun, fault_event, live_scenario
 from epc_hil.scenarios.faults import FaultContext
 from epc_hil.scenarios.format import Scenario, load_scenario
@@ -130,7 +131,7 @@ class Emulator:
         else:
             if bus is None:
                 self.channel = private_channel()
-                opener = bus_opener({"interface": "virtual", "channel": self.channel})
+                opener = lambda: LockstepBus(channel=self.channel)  # noqa: E731
             elif isinstance(bus, can.BusABC):
                 opener = lambda: bus  # noqa: E731 (the given bus is the only one there is)
             elif callable(bus):
@@ -284,7 +285,7 @@ class Emulator:
         from epc_hil.ecu.node import EcuNode
 
         steps, shift = self.scenario.ecu
-        bus = can.Bus(interface="virtual", channel=self.channel)
+        bus = LockstepBus(channel=self.channel)
         return EcuNode(bus, ClutchEcu(steps, EcuParams(shift=shift)), EcuCodec(self.matrix))
 
     # -- on the real-time clock ---------------------------------------------------------------
