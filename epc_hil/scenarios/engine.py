@@ -223,9 +223,10 @@ class ScenarioRun:
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
         sensed = signals.copy()
-        with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
-            for a in self.active:
-                a.fault.sense(sensed, t)
+        if self.active:  # np.errstate costs as much as the rest of this, so only where it acts
+            with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
+                for a in self.active:
+                    a.fault.sense(sensed, t)
         if self._sensor_faults and not np.isfinite(sensed).all():
             self._not_a_number(sensed, t)
         sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed)
