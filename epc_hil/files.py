@@ -110,10 +110,13 @@ def _identity(path) -> str:
 
 
 def check_directory(path, option: str = "") -> None:
-    """Refuse an output whose directory does not exist."""
+    """Refuse an output whose directory does not exist or cannot be written (read-only)."""
     directory = Path(path).parent
+    label = f"{option + ' ' if option else ''}{path}"
     if not directory.is_dir():
-        raise ConfigError(f"{option + ' ' if option else ''}{path}: no such directory {directory}")
+        raise ConfigError(f"{label}: no such directory {directory}")
+    if not os.access(directory, os.W_OK):
+        raise ConfigError(f"{label}: cannot write in {directory}")
 
 
 class Output:
