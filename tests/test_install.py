@@ -1,10 +1,15 @@
 """The package as a user installs it: an sdist built from the checkout, installed with pip into
 a fresh virtual environment (pip builds the wheel from the sdist), carries dbc/, model/ and
-scenarios/ (and the web page's files), and its commands find them from any working directory."""
+scenarios/ (and the web page's files), and its commands find them from any working directory.
+
+The fresh environment borrows the dependencies (numpy, scipy, numba, ...) from the one running
+the tests, through a .pth file, so that the test does not spend minutes installing them again;
+the package itself, the thing under test, is installed there from the sdist alone."""
 
 import shutil
 import subprocess
 import sys
+import sysconfig
 import tarfile
 from pathlib import Path
 
@@ -29,6 +34,8 @@ def test_an_installed_package_carries_its_data_and_runs_from_anywhere(tmp_path):
     env = tmp_path / "env"
     _run([sys.executable, "-m", "venv", env], tmp_path)
     python, epc_hil = env / "bin" / "python", env / "bin" / "epc-hil"
+    site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"], tmp_path).strip())
+    (site / "dependencies.pth").write_text(sysconfig.get_path("purelib") + "\n")
     _run([python, "-m", "pip", "install", "--quiet", "setuptools>=77"], tmp_path)
     _run([python, "-c", "from setuptools import build_meta; build_meta.build_sdist('dist')"], src)
     (sdist,) = (src / "dist").glob("epc_hil-*.tar.gz")
@@ -37,7 +44,7 @@ def test_an_installed_package_carries_its_data_and_runs_from_anywhere(tmp_path):
     for path in DATA:
         assert any(name.endswith(f"/epc_hil/data/{path}") for name in names), path
 
-    _run([python, "-m", "pip", "install", "--quiet", sdist], tmp_path)
+    _run([python, "-m", "pip", "install", "--quiet", "--no-deps", sdist], tmp_path)
     where = _run([python, "-c", "from epc_hil import paths; print(paths.DATA)"], tmp_path).strip()
     assert Path(where).is_relative_to(env)  # the installed copy, not the checkout
     for path in DATA:
