@@ -212,10 +212,11 @@ def test_status_frame_carries_runtime_figures_and_codec_figures(pair):
     plant, ecu = pair
     plant.receive(can.Message(arbitration_id=0x0CFF1003, is_extended_id=True, data=bytes(7)), 0.0)
     for f in plant.frames_due(2.5, signals(), {"run_state": "Paused", "rt_factor": 1.02, "overruns": 3,
-                                                "active_faults": 0b100001}):
+                                                "rx_lost": 300, "active_faults": 0b100001}):
         ecu.receive(f, 2.5)
     assert ecu.status == {"sim_time": 2.5, "run_state": "Paused", "cmd_timed_out": 1.0, "rt_factor": pytest.approx(1.02),
-                          "overruns": 3.0, "protection_errors": 1.0, "cmd_timeouts": 0.0, "active_faults": 33.0}
+                          "overruns": 3.0, "protection_errors": 1.0, "cmd_timeouts": 0.0, "active_faults": 33.0,
+                          "rx_lost": 255.0}  # saturated at the signal's maximum
 
 
 def test_bus_fault_hooks_freeze_skip_corrupt_and_silence_a_message(pair):

@@ -1,3 +1,5 @@
+import time
+
 import can
 import pytest
 
@@ -66,7 +68,7 @@ def test_frames_pass_both_ways_while_the_bus_is_up(rig):
     adapter, link, peer, _ = rig
     peer.send(frame(1))
     peer.send(frame(2))
-    assert [m.arbitration_id for m in link.drain(0.0)] == [0x101, 0x102]
+    assert [m.arbitration_id for m, _ in link.drain(0.0)] == [0x101, 0x102]
     assert link.send(0.0, frame(3))
     assert peer.recv(1.0).arbitration_id == 0x103
 
@@ -81,7 +83,7 @@ def test_a_failing_receive_loses_the_bus_without_raising_and_reconnects_after_ba
     link.drain(1.1)
     assert link.up and link.counts["reconnects"] == 1 and events[-1][1] == "bus back"
     peer.send(frame(4))
-    assert [m.arbitration_id for m in link.drain(1.2)] == [0x104]
+    assert [m.arbitration_id for m, _ in link.drain(1.2)] == [0x104]
 
 
 def test_nothing_queues_while_the_bus_is_gone(rig):
@@ -136,10 +138,53 @@ def test_error_frames_and_bus_off_are_counted_not_passed_on(rig):
     peer.send(can.Message(arbitration_id=0x004, is_error_frame=True, data=[0] * 8))
     peer.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=[0] * 8))
     peer.send(frame(6))
-    assert [m.arbitration_id for m in link.drain(0.0)] == [0x106]
+    assert [m.arbitration_id for m, _ in link.drain(0.0)] == [0x106]
     assert link.counts["error_frames"] == 2 and link.counts["bus_off"] == 1
     assert link.up
     assert "bus-off" in events[-1][1]
+
+
+def test_a_flood_of_bus_off_error_frames_prints_a_line_a_second(rig):
+    adapter, link, peer, events = rig
+    for k in range(3000):  # 3 s of one bus-off per period
+        peer.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=[0] * 8))
+        link.drain(k * 1e-3)
+    lines = [text for _, text in events if "bus-off" in text]
+    assert link.counts["bus_off"] == 3000
+    assert len(lines) == 3
+    assert lines[1] == "bus-off reported by the controller (999 more in the last 1 s)"
+
+
+def test_drained_frames_carry_their_arrival_mapped_from_their_receive_stamps(rig):
+    adapter, link, peer, _ = rig
+    peer.send(frame(1))
+    time.sleep(0.02)
+    peer.send(frame(2))
+    now = time.time()
+    (first, t1), (second, t2) = link.drain(5.0, lambda stamp: stamp - now + 5.0)
+    assert t2 - t1 == pytest.approx(second.timestamp - first.timestamp) and t2 - t1 >= 0.02
+    assert t1 < t2 <= 5.0
+    assert link.counts["untimed"] == 0
+
+
+def test_a_frame_without_a_usable_stamp_is_timed_at_the_drain_and_counted(rig):
+    adapter, link, peer, _ = rig
+    stamps = {1: 0.0, 2: 1.0, 3: time.time() + 60.0}  # none, another epoch, a clock ahead
+    bus = adapter.opened[-1]
+    receive = bus._recv_internal
+
+    def restamped(timeout):
+        msg, filtered = receive(timeout)
+        if msg is not None:
+            msg.timestamp = stamps[msg.arbitration_id & 0xFF]
+        return msg, filtered
+
+    bus._recv_internal = restamped
+    for k in stamps:
+        peer.send(frame(k))
+    got = link.drain(2.0, lambda stamp: stamp - time.time() + 2.0)
+    assert [t for _, t in got] == [2.0, 2.0, 2.0]
+    assert link.counts["untimed"] == 2  # the one ahead is held at the drain, not counted
 
 
 def test_the_plant_runs_on_while_the_bus_is_gone_and_frames_resume_after_reconnecting(rig):

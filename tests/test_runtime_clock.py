@@ -53,3 +53,25 @@ def test_histogram_keeps_the_exact_maximum_beyond_its_span():
     h.add(1e-6)
     assert h.max == 0.5
     assert h.percentile(100) == 0.5
+
+
+def test_real_time_clock_maps_a_receive_stamp_by_its_age():
+    clock = RealTimeClock(0.001)
+    time.sleep(0.01)
+    arrival = clock.arrival()
+    assert arrival(time.time()) == pytest.approx(clock.now(), abs=0.002)
+    assert arrival(time.time() - 0.5) == pytest.approx(clock.now() - 0.5, abs=0.002)
+
+
+def test_virtual_clock_maps_a_stamp_to_the_period_it_arrived_in():
+    clock = VirtualClock(0.001)
+    stamps = []
+    for _ in range(3 * VirtualClock.HISTORY):
+        clock.wait()
+        stamps.append(time.time())  # between reaching deadline k and reaching k + 1
+        clock.done()
+    arrival = clock.arrival()
+    k = 3 * VirtualClock.HISTORY - 10
+    assert arrival(stamps[k]) == pytest.approx((k + 1) * 0.001)
+    assert arrival(stamps[-1]) == pytest.approx(clock.now())  # after the last deadline: the next
+    assert arrival(stamps[0]) == pytest.approx(VirtualClock.HISTORY * 0.001)  # older than kept: held at the oldest

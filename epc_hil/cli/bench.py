@@ -109,6 +109,21 @@ def _campaign_text(r: dict) -> str:
     return report(r)
 
 
+def _flood(args: argparse.Namespace) -> dict:
+    from epc_hil.runtime import flood
+
+    results = {"virtual": flood.virtual_flood(args.flood_junk), "rate": flood.rate_flood(args.flood_rate)}
+    if args.interface == "socketcan":
+        results["cangen"] = flood.cangen_flood(args.channel or "vcan0")
+    return results
+
+
+def _flood_text(r: dict) -> str:
+    from epc_hil.runtime.flood import format_flood
+
+    return format_flood(r)
+
+
 SECTIONS = {
     "plant": Section("--plant", "the real-time solver: real-time factor, cost of one advance, start-up",
                      _plant, _plant_text),
@@ -120,6 +135,9 @@ SECTIONS = {
                      _codec, _codec_text),
     "campaign": Section("--campaign", "campaign runs per second at 1 and N workers, the speed-up, and the "
                         "closed-loop real-time factor of one run", _campaign, _campaign_text),
+    "flood": Section("--flood", "the fail-safe under receive floods: how long after the last command arrived "
+                     "the valves switch off (with -i socketcan -c CHANNEL also under cangen, in its own process)",
+                     _flood, _flood_text),
 }
 
 
@@ -152,6 +170,11 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--campaign-runs", type=int, default=16, metavar="N",
                         help="runs of --campaign at each worker count (default 16)")
     parser.add_argument("--jobs", type=int, metavar="N", help="workers of --campaign (default: the CPU count)")
+    parser.add_argument("--flood", action="store_true", help=SECTIONS["flood"].help)
+    parser.add_argument("--flood-junk", type=int, default=1000, metavar="N",
+                        help="unknown frames per period of --flood's virtual-clock run (default 1000)")
+    parser.add_argument("--flood-rate", type=float, default=35_000.0, metavar="HZ",
+                        help="unknown frames per second of --flood's real-time run (default 35000)")
     parser.add_argument("--loop-seconds", type=float, default=30.0, metavar="S",
                         help="length of each of the two --loop runs (default 30)")
     parser.add_argument("--loop-period", type=_options.period, default=1e-3, metavar="S",

@@ -29,7 +29,7 @@ MAX_CYCLE_TIME = 60.0  # s: GenMsgCycleTime of a frame the emulator sends or lis
 # Emulator status a status frame may carry, and what a control frame may ask.
 STATUS_NAMES = (
     "sim_time", "run_state", "cmd_timed_out", "rt_factor",
-    "overruns", "protection_errors", "cmd_timeouts", "active_faults",
+    "overruns", "protection_errors", "cmd_timeouts", "active_faults", "rx_lost",
 )
 CONTROL_NAMES = ("request", "event_id")
 
@@ -66,6 +66,7 @@ class Message:
     sender: str | None
     fields: tuple[Field, ...]  # every signal of the frame, mapped or not
     e2e: Protection | None
+    is_fd: bool = False  # a CAN FD frame; a classical frame with its identifier is another frame
 
     @property
     def pgn(self) -> int | None:
@@ -204,7 +205,7 @@ class _Loader:
             phase = start_delay.value / 1000.0 if start_delay is not None else 0.0
             sender = m.senders[0] if m.senders else None
             messages[m.name] = Message(m.name, m.frame_id, m.is_extended_frame, m.length, cycle, phase, sender,
-                                       fields, protections.get(m.name))
+                                       fields, protections.get(m.name), bool(m.is_fd))
         matrix = Matrix(
             messages=messages,
             inputs=tuple(sorted(sections["inputs"], key=lambda b: INPUT_NAMES.index(b.name))),

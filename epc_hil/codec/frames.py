@@ -67,25 +67,30 @@ class Receiver:
                         for m in matrix.messages_of(bindings)}
         self._match_pgn = matrix.match_pgn
         self._own = own_address
-        # Frames of the matrix this side does not listen to are told apart from strangers.
-        self._exact: dict[tuple[int, bool], Inbox | str] = {}
-        self._by_pgn: dict[int, Inbox | str] = {}
+        # Frames of the matrix this side does not listen to are told apart from strangers. A
+        # frame is known by its identifier and its format: a CAN FD frame with the identifier
+        # of a classical CAN message is no such message (nor the reverse).
+        self._exact: dict[tuple[int, bool, bool], Inbox | str] = {}
+        self._by_pgn: dict[tuple[int, bool], Inbox | str] = {}
         for m in matrix.messages.values():
             target = self.inboxes.get(m.name, NOT_FOR_US)
-            self._exact[(matrix.send_id(m), m.is_extended)] = target
+            self._exact[(matrix.send_id(m), m.is_extended, m.is_fd)] = target
             if m.is_extended:
-                self._by_pgn[m.pgn] = target
+                self._by_pgn[(m.pgn, m.is_fd)] = target
 
     @property
     def protection_errors(self) -> int:
         return sum(self.counts[k] for k in PROTECTION_ERRORS)
 
     def _find(self, msg: can.Message) -> Inbox | str | None:
-        hit = self._exact.get((msg.arbitration_id, msg.is_extended_id))
+        if msg.arbitration_id >> (29 if msg.is_extended_id else 11):
+            return None  # more bits than an identifier has: no frame CAN could carry
+        fd = bool(msg.is_fd)
+        hit = self._exact.get((msg.arbitration_id, msg.is_extended_id, fd))
         if hit is not None or not (msg.is_extended_id and self._match_pgn):
             return hit
         pgn, destination = j1939_pgn(msg.arbitration_id)
-        hit = self._by_pgn.get(pgn)
+        hit = self._by_pgn.get((pgn, fd))
         if isinstance(hit, Inbox) and destination not in (None, J1939_GLOBAL, self._own):
             return NOT_FOR_US
         return hit

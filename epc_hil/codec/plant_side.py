@@ -148,7 +148,7 @@ class PlantCodec(Node):
         """The runtime's status over the codec's own figures and zeros for anything not given."""
         merged = {"sim_time": t, "cmd_timed_out": self._timed_out, "cmd_timeouts": self.timeouts,
                   "protection_errors": self.protection_errors, "run_state": 0, "rt_factor": 0.0,
-                  "overruns": 0, "active_faults": 0, **status}
+                  "overruns": 0, "rx_lost": 0, "active_faults": 0, **status}
         state = merged["run_state"]
         if isinstance(state, str):
             if state not in self._run_states:

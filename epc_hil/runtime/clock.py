@@ -2,10 +2,14 @@
 
 Both hand out deadlines on a fixed grid of one period. ``RealTimeClock`` waits for them on
 the monotonic clock; ``VirtualClock`` jumps to them, so that a run depends on its inputs only.
+Both map the receive time stamps of frames (wall-clock seconds since the epoch, as python-can
+gives them) onto their own time (``arrival``).
 """
 
+import bisect
 import os
 import time
+from collections.abc import Callable
 
 from epc_hil.errors import ConfigError
 
@@ -58,6 +62,13 @@ class RealTimeClock:
         """Seconds since ``start``."""
         return _perf() - self._t0
 
+    def arrival(self) -> Callable[[float], float]:
+        """Maps a wall-clock time stamp of the last moments onto this clock. The offset is read
+        now, once for a whole drain: what counts is a frame's age, so a step of the wall clock
+        since ``start`` (NTP) does not shift it, and the epoch of ``start`` plays no part."""
+        offset = self.now() - time.time()
+        return lambda stamp: stamp + offset
+
     @property
     def deadline(self) -> float:
         """The current deadline, s since ``start``: the nominal time of the period's boundary."""
@@ -96,6 +107,7 @@ class VirtualClock:
     realtime = False
     overruns = 0
     skipped = 0
+    HISTORY = 4096  # periods whose wall-clock times are kept for ``arrival``
 
     def __init__(self, period: float):
         self.period = period
@@ -104,6 +116,8 @@ class VirtualClock:
     def start(self) -> None:
         self.epoch = 0.0
         self._k = 0
+        self._walls: list[float] = []  # wall-clock time of reaching deadline k0, k0 + 1, ...
+        self._k0 = 0
 
     def now(self) -> float:
         return self._k * self.period
@@ -111,7 +125,18 @@ class VirtualClock:
     deadline = property(now)
 
     def wait(self) -> float:
+        if len(self._walls) == 2 * self.HISTORY:
+            del self._walls[:self.HISTORY]
+            self._k0 += self.HISTORY
+        self._walls.append(time.time())
         return 0.0
+
+    def arrival(self) -> Callable[[float], float]:
+        """Maps a wall-clock time stamp onto simulated time: a frame stamped between reaching
+        two deadlines arrived during the period that ends at the later one, where the loop
+        drains it when it keeps up. Older than the history: its first deadline."""
+        walls, k0, period = self._walls, self._k0, self.period
+        return lambda stamp: (k0 + bisect.bisect_right(walls, stamp)) * period
 
     def done(self) -> bool:
         self._k += 1

@@ -26,6 +26,7 @@ from epc_hil.solver.base import Stepper
 # Run states by the names of the status frame's value table.
 RUNNING, PAUSED, STOPPED, FAULT = "Running", "Paused", "Stopped", "Fault"
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
+DRAIN_SHARE = 0.5  # of the period, at most, spent reading frames on the real-time clock
 
 
 class PeriodLoop:
@@ -89,12 +90,17 @@ class PeriodLoop:
         # plant and the scenario live on simulated time.
         t_bus, t = self.clock.deadline, self.stepper.t
         components = self.components
-        for msg in self.link.drain(t_bus):
+        # Each frame is timed from its arrival, so that a backlog cannot keep an old command
+        # alive past the command timeout. On the real-time clock reading stops after half a
+        # period: a flood then waits in the receive queue instead of stretching the period,
+        # and with it the time to the fail-safe.
+        until = started + DRAIN_SHARE * self.period if self.clock.realtime else None
+        for msg, t_rx in self.link.drain(t_bus, self.clock.arrival(), until):
             for component in components:
                 if component.receive(msg, t_bus):
                     break
             else:
-                self.codec.receive(msg, t_bus)
+                self.codec.receive(msg, t_rx)
             self._log(msg, is_rx=True)
         if self._requests:
             self._serve_requests()
@@ -280,6 +286,7 @@ class PeriodLoop:
             "run_state": PAUSED if self.paused else RUNNING,
             "rt_factor": self._rtf,
             "overruns": self.clock.overruns,
+            "rx_lost": self.link.lost,
             "active_faults": 0 if self.scenario is None else self.scenario.fault_bits,
         }
 
@@ -299,6 +306,7 @@ class PeriodLoop:
             "frames_out": dict(self.frames_out),
             "protection_errors": self.codec.protection_errors,
             "command_timeouts": self.codec.timeouts,
+            "clamped_out": self.codec.transmitter.clamped,
             "bus": {k: v for k, v in self.link.counts.items() if v},
             "stopped_by": self._stop_reason,
         }

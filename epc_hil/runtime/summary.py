@@ -51,7 +51,8 @@ def format_summary(s: dict) -> str:
         f"execution  p50 {_us(exe['p50'])}  p99 {_us(exe['p99'])}  max {_us(exe['max'])}",
         "frames in   " + _counts(s["frames_in"]),
         "frames out  " + _counts(s["frames_out"]),
-        f"protection errors {s['protection_errors']}  command timeouts {s['command_timeouts']}",
+        f"protection errors {s['protection_errors']}  command timeouts {s['command_timeouts']}"
+        f"  values clamped on the way out {s.get('clamped_out', 0)}",
         "bus  " + _counts(s["bus"]),
     ]
     if s.get("stopped_by"):
