@@ -29,9 +29,9 @@ identifiers = st.one_of(
 def frames(draw):
     is_fd = draw(st.booleans())
     data = draw(st.binary(min_size=0, max_size=64 if is_fd else 8))
-    if draw(st.booleans()) and len(data) >= 8:  # a valid CRC more often than by chance
+    if draw(st.booleans()) and len(data) == 8:  # a valid CRC and counter more often than by chance
         data = bytearray(data)
-        data[E2E.crc_byte] = E2E.crc(data[:8]) if len(data) == 8 else data[0]
+        E2E.seal(data, draw(st.integers(0, E2E.modulus - 1)))
     return can.Message(arbitration_id=draw(identifiers), is_extended_id=draw(st.booleans()), data=bytes(data),
                        is_fd=is_fd, is_remote_frame=draw(st.booleans()) and not is_fd,
                        is_error_frame=draw(st.integers(0, 20)) == 0, check=False)
@@ -63,12 +63,11 @@ def clamping_matrix(tmp_path_factory):
 
 
 @PROPERTIES
-@given(st.binary(min_size=7, max_size=7), st.integers(0, 15))
+@given(st.binary(min_size=7, max_size=7), st.integers(0, E2E.modulus - 1))
 def test_any_sealed_payload_of_a_clamping_matrix_gives_duties_in_0_1(clamping_matrix, tail, counter):
     plant = PlantCodec(clamping_matrix)
     data = bytearray(b"\0" + tail)
-    data[1] = (data[1] & 0xF0) | counter
-    data[0] = E2E.crc(data)
+    E2E.seal(data, counter)
     plant.receive(can.Message(arbitration_id=COMMAND_ID, is_extended_id=True, data=data), 0.0)
     assert plant.receiver.last_outcome in ("ok", "clamped")
     duties, timed_out = plant.command(0.0)

@@ -79,7 +79,7 @@ def test_a_matrix_a_frame_could_end_a_run_with_is_refused_and_with_clamp_the_fra
             msg = bus.recv(timeout=0.1)
             if msg is not None:
                 ecu.receive(msg, 0.0)
-        subprocess.run(["cansend", vcan_channel, "0CFF1003#0100FF0F00000000"], check=True, timeout=10)
+        subprocess.run(["cansend", vcan_channel, "0CFF1003#7D00FF0F00000000"], check=True, timeout=10)
         time.sleep(0.5)
         assert proc.poll() is None, "the frame ended the run"
     finally:
