@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from epc_hil.codec.ecu_side import EcuCodec
+from epc_hil.codec.e2e import COUNTER_SYNC
 from epc_hil.codec.frames import OUTCOMES
 from epc_hil.codec.plant_side import PlantCodec
 
@@ -17,10 +18,17 @@ def random_frames(rng: random.Random, plant: PlantCodec, ecu: EcuCodec):
     """Strangers, near misses (our PGNs from any address, any length) and valid commands."""
     known = [box.message.frame_id for box in plant.receiver.inboxes.values()]
     known += [box.arbitration_id for box in plant.transmitter.outboxes.values()]
+    e2e = plant.matrix.messages["EPC_ValveCmd"].e2e
     for k in range(FRAMES):
         kind = rng.random()
         if kind < 0.05:
-            yield ecu.command_frames(np.array([rng.uniform(-0.5, 1.5) for _ in range(4)]))[0]
+            frame = ecu.command_frames(np.array([rng.uniform(-0.5, 1.5) for _ in range(4)]))[0]
+            if kind < 0.01:  # MD_SL at its raw maximum, beyond the DBC's 100 %: clamped
+                data = bytearray(frame.data)
+                data[2], data[3] = 0xFF, data[3] | 0x0F
+                e2e.seal(data, e2e.counter(data))
+                frame.data = data
+            yield frame
             continue
         extended = rng.random() < 0.8
         if kind < 0.5:
@@ -45,5 +53,6 @@ def test_hundred_thousand_random_frames_raise_nothing_and_are_all_counted():
     counts = plant.counts
     assert set(counts) == set(OUTCOMES)
     assert sum(counts.values()) == FRAMES
-    # the mix reached every outcome, so each path was exercised
-    assert all(counts[k] > 0 for k in OUTCOMES), counts
+    # the mix reached every outcome, so each path was exercised; counter_sync needs a
+    # SyncCounterInit, which the project's matrix does not set
+    assert all(counts[k] > 0 for k in OUTCOMES if k != COUNTER_SYNC), counts
