@@ -17,11 +17,12 @@ import can
 import numpy as np
 
 from epc_hil.codec import EcuCodec, PlantCodec
+from epc_hil.plant.cases import initial_state
 from epc_hil.plant.params import load_params
-from epc_hil.runtime.build import initial_state, make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
+from epc_hil.solver import make_stepper
 
 # PGN 0xFEF1 (cruise control / vehicle speed) from address 0x00: traffic of another ECU that
 # the matrix does not know, as a busy vehicle bus carries.
@@ -30,10 +31,10 @@ STALE_READS = 5
 DUTIES = np.array([0.5, 0.0, 0.0, 0.0])  # small load valve half open: the plant moves slowly
 
 
-def _emulator(channel: str, clock) -> Emulator:
+def _emulator(channel: str, clock) -> PeriodLoop:
     link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
     stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-    return Emulator(link, PlantCodec(seed=0), stepper, clock)
+    return PeriodLoop(link, PlantCodec(seed=0), stepper, clock)
 
 
 def _junk(n: int = 0) -> can.Message:
@@ -125,7 +126,7 @@ def rate_flood(rate: float = 35_000.0, alive: float = 1.0, give_up: float = 10.0
     bus = FloodedBus(rate, alive, ecu)
     link = BusLink(lambda: bus, lambda t, text: None)
     stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-    emulator = Emulator(link, PlantCodec(ecu.matrix, seed=0), stepper, RealTimeClock(period))
+    emulator = PeriodLoop(link, PlantCodec(ecu.matrix, seed=0), stepper, RealTimeClock(period))
     t_off = None
     waited = []  # age of the newest command read, while the ECU was alive
     emulator._warm_up()  # loading compiled code is no part of the flood
@@ -210,7 +211,7 @@ def _await(done, bus, ecu, timeout, why):
         _take(bus, ecu, 0.05)
 
 
-def _figure(flood: str, emulator: Emulator, t_last, t_off, period: float, **extra) -> dict:
+def _figure(flood: str, emulator: PeriodLoop, t_last, t_off, period: float, **extra) -> dict:
     return {"flood": flood, **extra, "period": period, "command_timeout": emulator.codec.command_timeout,
             "off_after_s": None if t_off is None or t_last is None else t_off - t_last,
             "frames_in": dict(emulator.codec.counts), "bus": dict(emulator.link.counts)}
