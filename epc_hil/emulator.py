@@ -406,6 +406,18 @@ class Emulator:
     def verdicts(self) -> list[Verdict]:
         return self.outcome().verdicts
 
+    @property
+    def ended(self) -> bool:
+        """The run is over and its loop closed: a request now would never be served."""
+        return self.loop.closed
+
+    def decided(self) -> list[tuple[str, Verdict | None]]:
+        """Each expectation of the scenario by name with its verdict once decided, None while
+        it is open; from any thread, without stopping the run (``outcome`` decides them all)."""
+        if self.scenario is None:
+            return []
+        return [(m.exp.name, m.verdict) for m in list(self._run.monitors)]
+
     def _require_scenario(self) -> Scenario:
         if self.scenario is None:
             raise ConfigError("this emulator has no scenario: give Emulator(scenario=FILE)")

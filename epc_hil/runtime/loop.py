@@ -236,6 +236,10 @@ class PeriodLoop:
         """End the run after the current period (safe to call from a signal handler)."""
         self._stop_reason = reason
 
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def close(self) -> None:
         """Say ``Stopped`` on the bus, then close the logs and the bus; once only. The bus is
         closed even when a log cannot be (a full disk): that error is raised after."""
