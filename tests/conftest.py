@@ -58,3 +58,48 @@ def pytest_runtest_setup(item):
 def vcan_channel():
     """The SocketCAN channel of the `vcan` tests."""
     return VCAN_CHANNEL
+
+
+# -- the browser tests ---------------------------------------------------------------------
+# They drive the web page in Debian's headless Chromium through playwright (scripts/setup
+# installs both). A missing browser fails them with the way to get it; EPC_HIL_SKIP_BROWSER=1
+# skips them on request, and says so.
+
+CHROMIUM = "/usr/bin/chromium"
+NO_BROWSER = ("the browser tests need Debian's chromium ({}) and the python package playwright: "
+              "run scripts/setup as root (apt-get install chromium; pip install -e '.[test]'), "
+              "or set EPC_HIL_SKIP_BROWSER=1 to skip them explicitly")
+
+
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("EPC_HIL_SKIP_BROWSER") == "1":
+        for item in items:
+            if item.get_closest_marker("browser"):
+                item.add_marker(pytest.mark.skip(reason="EPC_HIL_SKIP_BROWSER=1 asks to skip the browser tests"))
+
+
+def browser_missing() -> str | None:
+    """Why the browser tests cannot run here, or None."""
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return NO_BROWSER.format("playwright is not installed")
+    if not os.access(CHROMIUM, os.X_OK):
+        return NO_BROWSER.format(f"no {CHROMIUM}")
+    return None
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    """Headless Chromium under playwright, with the flags this closed network needs."""
+    missing = browser_missing()
+    if missing:
+        pytest.fail(missing, pytrace=False)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
+            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--no-first-run", "--disable-quic"])
+        yield browser
+        browser.close()

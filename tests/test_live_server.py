@@ -22,6 +22,7 @@ class Recorder:
 
     records: list = []
     scenario = None
+    ended = False
 
     def __init__(self):
         self.calls = []
@@ -175,3 +176,12 @@ def test_a_port_in_use_is_refused_before_the_run(served):
     port = dashboard.server.server_address[1]
     with pytest.raises(ConfigError, match=f"--ui 127.0.0.1:{port}: cannot serve there"):
         Dashboard(Feed(), ("127.0.0.1", port))
+
+
+def test_a_run_that_has_ended_takes_no_more_changes(served):
+    _, serve = served
+    base, _, run = serve()
+    run.ended = True
+    status, body = call(base + "/api/pause", "POST", {})
+    assert status == 409 and "no run is going on" in body["error"]
+    assert run.calls == [] and call(base + "/api/state")[0] == 200

@@ -1,9 +1,15 @@
-"""The live-view options that ``epc-hil run`` and ``epc-hil demo`` share: --stream, --stream-rate."""
+"""The live-view options that ``epc-hil run`` and ``epc-hil demo`` share: --stream, --stream-rate, --ui."""
 
+import sys
+from collections.abc import Callable
 from contextlib import contextmanager
 
 from epc_hil.cli._options import rate
+from epc_hil.live.feed import Feed
+from epc_hil.live.server import DEFAULT_PORT, Dashboard, parse_address, scenario_progress
 from epc_hil.live.stream import DEFAULT_RATE, UdpStream
+
+GIL_SWITCH = 2e-4  # s
 
 
 def add_live_arguments(parser) -> None:
@@ -12,25 +18,51 @@ def add_live_arguments(parser) -> None:
                              "datagrams (PlotJuggler's UDP server, e.g. udp://127.0.0.1:9870)")
     parser.add_argument("--stream-rate", type=rate, default=DEFAULT_RATE, metavar="HZ",
                         help="datagrams per second of --stream (default: %(default)s)")
+    parser.add_argument("--ui", nargs="?", const=str(DEFAULT_PORT), metavar="[HOST:]PORT",
+                        help="serve a page with live plots, pause/run/reset and fault injection, and "
+                             f"its JSON API (default 127.0.0.1:{DEFAULT_PORT}; on another address "
+                             "changes need the token printed at start)")
 
 
 class LiveViews:
-    """What the options ask for, opened before the emulator so that a bad address is refused
-    before any log is written, then attached to the loop for the run."""
+    """What the options ask for, opened before the emulator so that a bad address or a port in
+    use is refused before any log is written, then attached to each emulator run in turn (the
+    demo runs two); closed at the end of the ``with`` block."""
 
-    def __init__(self, args):
-        self.views, self.lines = [], []
+    def __init__(self, args, extra: Callable[[], dict] | None = None):
+        self.observers, self.lines = [], []
+        self.stream = self.dashboard = None
         if args.stream:
-            self.views.append(UdpStream(args.stream, args.stream_rate))
+            self.stream = UdpStream(args.stream, args.stream_rate)
+            self.observers.append(self.stream)
             self.lines.append(f"  streaming to {args.stream} at {args.stream_rate:g} Hz "
                               "(JSON datagrams, PlotJuggler's UDP server)")
+        if args.ui is not None:
+            # The server's thread holds the interpreter while it answers; make it hand over
+            # well within a period when the loop wakes, not after Python's default 5 ms.
+            sys.setswitchinterval(GIL_SWITCH)
+            feed = Feed(extra=extra)
+            self.dashboard = Dashboard(feed, parse_address(args.ui))
+            self.observers.append(feed)
+            token = " (pause, reset and faults need the token in it)" if self.dashboard.token else ""
+            self.lines.append(f"  the page: {self.dashboard.url}{token}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.stream is not None:
+            self.stream.close()
+        if self.dashboard is not None:
+            self.dashboard.close()
 
     @contextmanager
     def attached(self, emulator):
-        emulator.observers.extend(self.views)
+        emulator.observers.extend(self.observers)
+        if self.dashboard is not None:
+            self.dashboard.serve(emulator, lambda: scenario_progress(emulator))
         try:
             yield self
         finally:
-            for view in self.views:
-                emulator.observers.remove(view)
-                view.close()
+            for observer in self.observers:
+                emulator.observers.remove(observer)

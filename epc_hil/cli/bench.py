@@ -8,9 +8,11 @@ the sections; with none, the plant section runs (``--plant --soak`` for both).
 import argparse
 import dataclasses
 import json
+import sys
 from collections.abc import Callable
 
 from epc_hil.cli import _options
+from epc_hil.cli._live import LiveViews, add_live_arguments
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,8 +77,12 @@ def _soak_text(r: dict) -> str:
 def _loop(args: argparse.Namespace) -> dict:
     from epc_hil.runtime import bench as loop_bench
 
-    return loop_bench.measure(loop_bench.bench_bus(args), args.loop_seconds, args.loop_period,
-                              targets=not loop_bench.in_user_mode_linux(), rt_priority=args.rt_priority)
+    with LiveViews(args) as views:
+        if views.lines:
+            print("\n".join(views.lines), file=sys.stderr, flush=True)
+        return loop_bench.measure(loop_bench.bench_bus(args), args.loop_seconds, args.loop_period,
+                                  targets=not loop_bench.in_user_mode_linux(), rt_priority=args.rt_priority,
+                                  attach=views.attached)
 
 
 def _loop_text(r: dict) -> str:
@@ -181,4 +187,6 @@ def add_subparser(subparsers) -> None:
                         help="period of the --loop runs, 0.5-10 ms (default 0.001)")
     _options.add_rt_priority(parser, "run --loop's two runs")
     _options.add_bus(parser, group_title="bus of --loop (default: python-can's virtual bus)")
+    live = parser.add_argument_group("live views on --loop's emulator run, to measure what they cost")
+    add_live_arguments(live)
     parser.set_defaults(func=_run)

@@ -7,10 +7,12 @@ sees and does is printed as it happens and plotted at the end.
 """
 
 import sys
+import threading
 from pathlib import Path
 
 import can
 
+from epc_hil.cli._live import GIL_SWITCH, LiveViews, add_live_arguments
 from epc_hil.cli._options import add_period, seconds, shift_count
 from epc_hil.codec.database import load
 from epc_hil.codec.ecu_side import EcuCodec
@@ -28,7 +30,6 @@ from epc_hil.scenarios.runner import EXAMPLES
 DEFAULT_SCENARIO = EXAMPLES / "pressure-sensor-fails.toml"
 SHIFT_GAP = 0.3  # s between the end of one gear shift and the start of the next
 MAX_SHIFT_TIME = 5.0  # s a shift may take before the demo gives up on it
-GIL_SWITCH = 2e-4  # s
 
 
 def add_subparser(subparsers) -> None:
@@ -47,6 +48,7 @@ def add_subparser(subparsers) -> None:
                         help="where the plot goes (default: %(default)s)")
     parser.add_argument("--every", type=seconds, default=0.25, metavar="T",
                         help="time between live lines (default: 0.25s)")
+    add_live_arguments(parser)
     parser.set_defaults(func=_demo)
 
 
@@ -73,19 +75,20 @@ class _Live:
 
 
 def _run_pair(emulator: Emulator, node: EcuNode, live: _Live, duration: float,
-              until_finished: bool) -> float:
+              until_finished: bool, views: LiveViews) -> float:
     """The emulator in its thread and the ECU here, until the ECU is done; the time run.
 
     The ECU reads the emulator's simulated time: it waits while the emulator loads its compiled
     plant, and on a machine too loaded to keep real time, plant and controller slow down alike
     (the overruns say so) and a scenario's events and the ECU's program keep the file's order."""
-    emulator.start()
-    try:
-        t = node.run(duration, until_finished=until_finished, on_tick=live,
-                     stop=lambda: not emulator.running, clock=lambda: emulator.t)
-    finally:
-        node.bus.shutdown()
-        emulator.stop("demo run over")  # raises what stopped the plant, if anything did
+    with views.attached(emulator):
+        emulator.start()
+        try:
+            t = node.run(duration, until_finished=until_finished, on_tick=live,
+                         stop=lambda: not emulator.running, clock=lambda: emulator.t)
+        finally:
+            node.bus.shutdown()
+            emulator.stop("demo run over")  # raises what stopped the plant, if anything did
     return t
 
 
@@ -105,35 +108,52 @@ def _demo(args) -> int:
     if scenario.ecu is None:
         raise ConfigError(f"{args.scenario}: no [ecu] table: the demo needs a closed-loop scenario")
     recording = EcuRecording()
-    print(f"== {args.shifts} gear shifts: emulator ({args.period * 1e3:g} ms period, real-time clock) "
-          "and reference ECU on an in-process virtual bus", flush=True)
-    shifting = ClutchEcu(shifts(args.shifts, first=0.2))
-    emulator, node = _pair(matrix, args.period, shifting, recording)
-    with emulator:
-        t_shifts = _run_pair(emulator, node, _Live(args.every, "shifts", 0.0), MAX_SHIFT_TIME * args.shifts,
-                             until_finished=True)
-    shift_summary = emulator.summary()
+    ecus = []  # the ECU of the run going on: its set-point goes to the page
+    with LiveViews(args, extra=lambda: {"setpoint": ecus[-1].x_set if ecus else None}) as views:
+        if views.lines:
+            print("\n".join(views.lines), flush=True)
+        print(f"== {args.shifts} gear shifts: emulator ({args.period * 1e3:g} ms period, real-time clock) "
+              "and reference ECU on an in-process virtual bus", flush=True)
+        shifting = ClutchEcu(shifts(args.shifts, first=0.2))
+        ecus.append(shifting)
+        emulator, node = _pair(matrix, args.period, shifting, recording)
+        with emulator:
+            t_shifts = _run_pair(emulator, node, _Live(args.every, "shifts", 0.0), MAX_SHIFT_TIME * args.shifts,
+                                 until_finished=True, views=views)
+        shift_summary = emulator.summary()
 
-    print(f"== fault scenario {scenario.name}: {scenario.description}", flush=True)
-    steps, shift = scenario.ecu
-    faulted = ClutchEcu(steps, EcuParams(shift=shift))
-    recording.new_run(t_shifts + SHIFT_GAP, scenario.name)
-    emulator, node = _pair(matrix, args.period, faulted, recording, scenario,
-                           on_event=lambda r: print(f"[fault  {r.t + recording.t_offset:6.2f} s] EMULATOR {r}",
-                                                    flush=True))
-    with emulator:
-        _run_pair(emulator, node, _Live(args.every, "fault ", recording.t_offset), scenario.duration,
-                  until_finished=False)
-        outcome = emulator.outcome()
+        print(f"== fault scenario {scenario.name}: {scenario.description}", flush=True)
+        steps, shift = scenario.ecu
+        faulted = ClutchEcu(steps, EcuParams(shift=shift))
+        ecus.append(faulted)
+        recording.new_run(t_shifts + SHIFT_GAP, scenario.name)
+        emulator, node = _pair(matrix, args.period, faulted, recording, scenario,
+                               on_event=lambda r: print(f"[fault  {r.t + recording.t_offset:6.2f} s] EMULATOR {r}",
+                                                        flush=True))
+        with emulator:
+            _run_pair(emulator, node, _Live(args.every, "fault ", recording.t_offset), scenario.duration,
+                      until_finished=False, views=views)
+            outcome = emulator.outcome()
 
-    print("== summary")
-    for k, s in enumerate(shifting.shifts, 1):
-        print(f"gear shift {k}: {s}")
-    print(f"ECU under {scenario.name}: {faulted.fault or 'no fault latched'}")
-    for line in summary_lines(outcome):
-        print(line)
-    print("emulator during the shifts:\n  " + format_summary(shift_summary).replace("\n", "\n  "))
-    plot = recording.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
-    print(f"plot: {plot}")
-    all_done = len(shifting.shifts) == args.shifts and all(s.done for s in shifting.shifts)
+        print("== summary")
+        for k, s in enumerate(shifting.shifts, 1):
+            print(f"gear shift {k}: {s}")
+        print(f"ECU under {scenario.name}: {faulted.fault or 'no fault latched'}")
+        for line in summary_lines(outcome):
+            print(line)
+        print("emulator during the shifts:\n  " + format_summary(shift_summary).replace("\n", "\n  "))
+        plot = recording.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
+        print(f"plot: {plot}")
+        all_done = len(shifting.shifts) == args.shifts and all(s.done for s in shifting.shifts)
+        if views.dashboard is not None:
+            _serve_until_interrupted(views.dashboard)
     return 0 if all_done and outcome.passed else 1
+
+
+def _serve_until_interrupted(dashboard) -> None:
+    """Keep the page up after the demo, for a look at the end of the run, until Ctrl-C."""
+    print(f"the page stays at {dashboard.url} until Ctrl-C", flush=True)
+    try:
+        threading.Event().wait()
+    except KeyboardInterrupt:
+        pass

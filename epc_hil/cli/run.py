@@ -71,7 +71,7 @@ def _run(args) -> int:
     live = _LiveStatus(sys.stderr)
     error = None
     try:
-        with _stopped_by_signals(emulator), views.attached(emulator):
+        with views, _stopped_by_signals(emulator), views.attached(emulator):
             emulator.run(duration, on_status=live, status_every=args.status_every)
     except SimulationError as exc:
         if scenario is None:

@@ -157,6 +157,18 @@ class Dashboard:
         return HTTPStatus.NOT_FOUND, {"error": f"no endpoint {method} {path} (GET /api lists them)"}
 
 
+def scenario_progress(emulator) -> dict | None:
+    """A scenario's name, how far it has run (0..1) and each expectation's verdict as decided
+    so far (``passed`` None while open); None without a scenario."""
+    scenario = emulator.scenario
+    if scenario is None:
+        return None
+    verdicts = [{"name": name, "passed": None if v is None else v.passed, "detail": "" if v is None else v.detail}
+                for name, v in emulator.decided()]
+    return {"name": scenario.name, "description": scenario.description, "duration": scenario.duration,
+            "progress": min(1.0, emulator.t / scenario.duration), "verdicts": verdicts}
+
+
 def active_faults(records) -> list[dict]:
     """The faults applied and neither cleared nor run out, from the run's records."""
     active = {}
@@ -227,8 +239,9 @@ class _Handler(BaseHTTPRequestHandler):
             return self._json(HTTPStatus.BAD_REQUEST, {"error": str(exc)})
         if refusal is not None:
             return self._json(*refusal)
-        if self.dashboard.run is None:
-            return self._json(HTTPStatus.SERVICE_UNAVAILABLE, {"error": "the run has not started"})
+        run = self.dashboard.run
+        if run is None or run.ended:
+            return self._json(HTTPStatus.CONFLICT, {"error": "no run is going on: it has not started, or it has ended"})
         try:
             self._json(*self.dashboard.change(method, url.path, body))
         except EpcHilError as exc:  # a fault or a parameter the library refuses, said as in a scenario file

@@ -9,6 +9,7 @@ round trip); for that measurement the voltage frame goes out every period instea
 DBC cycle time, so that the figure is the loop's and not the frame's cycle.
 """
 
+import contextlib
 import dataclasses
 import threading
 import time
@@ -101,8 +102,10 @@ def with_voltages_every(matrix: Matrix, period: float) -> Matrix:
     return dataclasses.replace(matrix, messages={**matrix.messages, name: fast})
 
 
-def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str) -> dict:
-    """The emulator on the bus for ``duration`` s with the ECU peer commanding it."""
+def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, solver: str,
+         attach=contextlib.nullcontext) -> dict:
+    """The emulator on the bus for ``duration`` s with the ECU peer commanding it;
+    ``attach(emulator)`` is a context around the run (the web page's views, to measure them)."""
     matrix = with_voltages_every(load(), period)
     emulator = Emulator(open_bus, matrix=matrix, solver=solver, period=period, clock="realtime", seed=0,
                         report=lambda t, text: None)
@@ -110,7 +113,8 @@ def loop(open_bus: Callable[[], can.BusABC], duration: float, period: float, sol
     peer = EcuPeer(open_bus, matrix)
     peer.start()
     try:
-        s = emulator.run(duration)
+        with attach(emulator):
+            s = emulator.run(duration)
     finally:
         peer.halt()
     return {
@@ -134,13 +138,15 @@ def bench_bus(namespace) -> Callable[[], can.BusABC]:
 
 
 def measure(open_bus: Callable[[], can.BusABC], duration: float = 30.0, period: float = 1e-3,
-            solver: str = "realtime", targets: bool = True, rt_priority: int | None = None) -> dict:
+            solver: str = "realtime", targets: bool = True, rt_priority: int | None = None,
+            attach=contextlib.nullcontext) -> dict:
     """Floor and loop, their ratios, and (``targets``) each target marked met or missed.
-    ``rt_priority`` puts both runs under SCHED_FIFO (``clock.use_fifo_scheduling``)."""
+    ``rt_priority`` puts both runs under SCHED_FIFO (``clock.use_fifo_scheduling``); ``attach``
+    goes to ``loop``."""
     if rt_priority is not None:
         use_fifo_scheduling(rt_priority)
     base = floor(duration, period)
-    run = loop(open_bus, duration, period, solver)
+    run = loop(open_bus, duration, period, solver, attach)
     f_p99, l_p99 = base["lateness"]["p99"], run["lateness"]["p99"]
     result = {
         "period": period, "duration": duration, "solver": solver,

@@ -35,7 +35,7 @@ const PLOTS = [
 ];
 
 function plotWidth() {
-  return Math.max(400, document.body.clientWidth - $("side").offsetWidth - 60);
+  return Math.max(300, $("plots").clientWidth - 10);
 }
 
 function makePlot(spec) {
