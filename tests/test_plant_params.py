@@ -3,6 +3,7 @@ import pytest
 
 from epc_hil.errors import ConfigError
 from epc_hil.plant import params as P
+from epc_hil.paths import MODEL_DIR
 from epc_hil.plant.params import DEFAULT_TABLE, load_params
 
 
@@ -50,10 +51,17 @@ def test_parameter_vector_is_read_only(params):
         params.p[P.MU_PST] = 0.0
 
 
-def test_load_curve_is_read_in_metres_and_newtons(params):
-    assert params.load_x[0] == 0.0 and params.load_x[-1] == pytest.approx(0.022)
-    assert np.all(np.diff(params.load_x) > 0)
-    assert 1000.0 < params.load_F[0] < 2000.0
+def test_load_curve_is_read_in_metres_and_newtons():
+    linear = load_params(load_curve=MODEL_DIR / "load_curve_linear.csv")
+    assert linear.load_x[0] == 0.0 and linear.load_x[-1] == pytest.approx(0.022)
+    assert np.all(np.diff(linear.load_x) > 0)
+    assert linear.load_F[0] == 1500.0 and linear.load_F[-1] == 9300.0
+
+
+def test_the_default_curve_is_the_clutch_springs_tabulated_every_tenth_of_a_millimetre(params):
+    assert params.load_origin.endswith("clutch.toml")
+    assert params.load_x[-1] == pytest.approx(0.025) and np.allclose(np.diff(params.load_x), 1e-4)
+    assert np.all(np.isfinite(params.load_F)) and params.load_F.min() >= 0.0
 
 
 def test_a_dict_overrides_single_values_only(params):
@@ -107,8 +115,58 @@ def test_full_stroke_below_seat_is_rejected():
 def test_non_monotone_load_curve_names_file_and_row(tmp_path):
     curve = tmp_path / "curve.csv"
     curve.write_text("x_pst [mm],F_load [N]\n0,1500\n5,3000\n4,3500\n")
-    with pytest.raises(ConfigError, match=r"curve\.csv: data row 3: x_pst must increase"):
+    with pytest.raises(ConfigError, match=r"curve\.csv: data row 3 \(4 mm, 3500 N\): not a function of x_pst"):
         load_params(load_curve=curve)
+
+
+@pytest.mark.parametrize("rows, says", [
+    ("0,1500\n5,-20\n", r"data row 2 \(5 mm, -20 N\): the load must not be negative"),
+    ("0,1500\n5,nan\n", r"data row 2 \(5 mm, nan N\): values must be finite"),
+    ("0,1500\n5,3000\n5,3500\n", r"data row 3 \(5 mm, 3500 N\): not a function of x_pst"),
+])
+def test_a_load_curve_file_without_physical_sense_names_file_and_point(tmp_path, rows, says):
+    curve = tmp_path / "curve.csv"
+    curve.write_text("x_pst [mm],F_load [N]\n" + rows)
+    with pytest.raises(ConfigError, match=r"curve\.csv: " + says):
+        load_params(load_curve=curve)
+
+
+@pytest.mark.parametrize("rows, says", [
+    ("0,500\n22,7256\n", r"F_load = 500 N at x_pst = 0 mm breaks rest state \(80\).*at least 600 N"),
+    ("0,1500\n22,12000\n", r"F_load = 8864 N at x_pst = 15.43 mm breaks rest state \(82\).*within 6308-8203 N"),
+])
+def test_a_load_curve_that_breaks_a_rest_state_names_file_and_point(tmp_path, rows, says):
+    curve = tmp_path / "curve.csv"
+    curve.write_text("x_pst [mm],F_load [N]\n" + rows)
+    with pytest.raises(ConfigError, match=r"curve\.csv: " + says):
+        load_params(load_curve=curve)
+
+
+def test_a_parameter_set_that_breaks_a_rest_state_is_refused():
+    with pytest.raises(ConfigError, match=r"clutch\.toml: F_load = 7249 N at x_pst = 15.43 mm breaks rest state \(82\)"):
+        load_params(overrides={"mu_pst": 0.0})  # no friction band: (82) is 7 N from balance
+
+
+def _clutch_file(tmp_path, **changes):
+    text = (MODEL_DIR / "clutch.toml").read_text()
+    for key, value in changes.items():
+        head = f"[{key}]\nvalue = "
+        start = text.index(head) + len(head)
+        text = text[:start] + repr(value) + text[text.index("\n", start):]
+    path = tmp_path / "clutch.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("changes, says", [
+    ({"h0": 0.014, "c_finger": 3.0e5, "x_span": 0.075}, r"the load is not a function of x_pst: the bearing travel turns back at x_pst = \d+\.\d+ mm"),
+    ({"F_preload": 9000.0}, r"the cushion spring carries no clamp load at rest"),
+    ({"D_b": 0.38}, r"diameters must fall outwards in: D_e > D_i > D_b"),
+    ({"t": -0.001}, r"\[t\]: value must be > 0"),
+])
+def test_clutch_springs_without_physical_sense_are_refused_naming_the_file(tmp_path, changes, says):
+    with pytest.raises(ConfigError, match=r"clutch\.toml: " + says):
+        load_params(load_curve=_clutch_file(tmp_path, **changes))
 
 
 def test_load_curve_with_wrong_header_is_rejected(tmp_path):

@@ -1,5 +1,9 @@
 """The plant's parameters: Table 7 and the load curve from ``model/``, as one flat vector.
 
+The load curve is the table of ``model/clutch.toml``'s springs (``epc_hil.plant.clutch``) or a
+CSV table of the user's own clutch; either way it must be a function of x_pst, finite, never
+negative, and keep the paper's two rest states (eqs. 80 and 82) at rest with the parameters.
+
 Compiled code takes ``Params.p`` (float64) and indexes it through the constants below.
 Global entries sit at fixed indices; each valve k (``VALVES`` order) owns a block of
 ``N_VALVE_P`` entries starting at ``valve_index(k, 0)``, so per-valve faults address one valve.
@@ -32,10 +36,11 @@ import numpy as np
 from epc_hil.errors import ConfigError
 from epc_hil.files import read_text, read_toml
 from epc_hil.paths import MODEL_DIR
+from epc_hil.plant import clutch
 from epc_hil.plant.state import VALVES
 
 DEFAULT_TABLE = MODEL_DIR / "table7.toml"
-DEFAULT_LOAD_CURVE = MODEL_DIR / "load_curve.csv"
+DEFAULT_LOAD_CURVE = MODEL_DIR / "clutch.toml"
 
 # Every file entry: unit, and whether the value must be > 0 ("pos") or >= 0 ("nonneg").
 SCHEMA = {
@@ -94,6 +99,7 @@ class Params:
     load_x: np.ndarray  # piston position, m, strictly increasing
     load_F: np.ndarray  # load force, N
     origin: str
+    load_origin: str = ""  # the file the load curve came from
 
     def replace(self, **overrides: float) -> "Params":
         """A copy with single values changed (keys of ``model/table7.toml``)."""
@@ -102,7 +108,7 @@ class Params:
         for key, value in overrides.items():
             values[key] = _check_value("overrides", key, value)
             sources[key] = "override"
-        return _build(values, sources, self.load_x, self.load_F, self.origin)
+        return _build(values, sources, self.load_x, self.load_F, self.origin, self.load_origin)
 
 
 def load_params(path=None, overrides=None, load_curve=None) -> Params:
@@ -113,7 +119,8 @@ def load_params(path=None, overrides=None, load_curve=None) -> Params:
     """
     table = Path(path) if path is not None else DEFAULT_TABLE
     values, sources = _read_table(table, complete=True)
-    params = _build(values, sources, *read_load_curve(load_curve or DEFAULT_LOAD_CURVE), str(table))
+    curve = load_curve or DEFAULT_LOAD_CURVE
+    params = _build(values, sources, *read_load_curve(curve), str(table), str(curve))
     if overrides is None:
         return params
     if isinstance(overrides, dict):
@@ -124,8 +131,11 @@ def load_params(path=None, overrides=None, load_curve=None) -> Params:
 
 
 def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
-    """The load characteristic: CSV ``x_pst [mm], F_load [N]``, ``#`` lines are comments."""
+    """The load characteristic (x_pst in m, F_load in N) from a clutch's springs (``.toml``, as
+    ``model/clutch.toml``) or a table: CSV ``x_pst [mm], F_load [N]``, ``#`` lines are comments."""
     path = Path(path)
+    if path.suffix.lower() == ".toml":
+        return clutch.characteristic(clutch.read_clutch(path), str(path))
     lines = [line for line in read_text(path, "load curve").splitlines() if line.strip() and not line.startswith("#")]
     rows = list(csv.reader(lines))
     if not rows or [c.strip() for c in rows[0]] != ["x_pst [mm]", "F_load [N]"]:
@@ -136,10 +146,14 @@ def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
             x_mm, force = (float(c) for c in row)
         except ValueError:
             raise ConfigError(f"{path}: data row {n - 1}: expected two numbers, got {row!r}") from None
+        point = f"data row {n - 1} ({x_mm:g} mm, {force:g} N)"
         if not (math.isfinite(x_mm) and math.isfinite(force)):
-            raise ConfigError(f"{path}: data row {n - 1}: values must be finite")
+            raise ConfigError(f"{path}: {point}: values must be finite")
+        if force < 0.0:
+            raise ConfigError(f"{path}: {point}: the load must not be negative")
         if xs and x_mm * 1e-3 <= xs[-1]:
-            raise ConfigError(f"{path}: data row {n - 1}: x_pst must increase strictly ({x_mm} mm)")
+            raise ConfigError(f"{path}: {point}: not a function of x_pst: x_pst must increase strictly "
+                              f"(the row before is at {xs[-1] * 1e3:g} mm)")
         xs.append(x_mm * 1e-3)
         fs.append(force)
     if len(xs) < 2:
@@ -180,9 +194,10 @@ def _check_value(where: str, key: str, value) -> float:
     return value
 
 
-def _build(values: dict, sources: dict, load_x, load_F, origin: str) -> Params:
+def _build(values: dict, sources: dict, load_x, load_F, origin: str, load_origin: str) -> Params:
     v = values
     _check_consistency(origin, v)
+    _check_rest_states(origin, load_origin, v, load_x, load_F)
     p = np.zeros(N_P)
     for index, key in ((KAPPA, "kappa"), (MU0, "mu0"), (R_GAS, "R_gas"), (R_DS, "r_DS"),
                        (U_BR, "U_BR"), (R_M, "R_m"), (C_SMV, "c_smv"), (A_PST, "A_pst"),
@@ -211,7 +226,7 @@ def _build(values: dict, sources: dict, load_x, load_F, origin: str) -> Params:
     load_F = np.array(load_F, dtype=float)
     load_x.flags.writeable = load_F.flags.writeable = False
     return Params(types.MappingProxyType(dict(values)), types.MappingProxyType(dict(sources)),
-                  p, load_x, load_F, origin)
+                  p, load_x, load_F, origin, load_origin)
 
 
 def _check_consistency(origin: str, v: dict) -> None:
@@ -229,3 +244,30 @@ def _check_consistency(origin: str, v: dict) -> None:
         raise ConfigError(f"{origin}: T_ch_max must exceed T_ch_min")
     if v["reverse_flow"] not in (0.0, 1.0):
         raise ConfigError(f"{origin}: reverse_flow must be 1 (on) or 0 (off: the paper's A6), got {v['reverse_flow']}")
+
+
+def _check_rest_states(origin: str, load_origin: str, v: dict, load_x, load_F) -> None:
+    """The paper's engaged (80) and disengaged (82) states must rest with no valve active.
+
+    At rest the holder spring, the gauge pressure and the load must balance within the
+    friction band mu (p_ch - p_amb) A_pst (Table 6) at ambient pressure p_amb = 1 bar; at (80)
+    the piston rests on its stop x_lim1_pst, which can only push: so the load there must at
+    least match the holder spring.
+    """
+    from epc_hil.plant.cases import INITIAL_STATES  # cases builds on profiles, not on params
+    from epc_hil.plant.state import D_NOMINAL, P_AMB, P_CH, X_PST
+
+    for eq, name in (("80", "engaged"), ("82", "disengaged")):
+        x0 = INITIAL_STATES[name]
+        x_pst, gauge = x0[X_PST], x0[P_CH] - D_NOMINAL[P_AMB]
+        F_load = float(np.interp(x_pst, load_x, load_F))
+        F_push = gauge * v["A_pst"] + v["c_hsp"] * (v["x_hsp0"] - x_pst)
+        band = v["mu_pst"] * abs(gauge) * v["A_pst"]
+        on_stop = x_pst <= v["x_lim1_pst"]
+        if (F_push - F_load > band) or (not on_stop and F_load - F_push > band):
+            need = (f"at least {F_push - band:.0f} N" if on_stop
+                    else f"within {F_push - band:.0f}-{F_push + band:.0f} N")
+            raise ConfigError(
+                f"{load_origin}: F_load = {F_load:.0f} N at x_pst = {x_pst * 1e3:g} mm breaks rest state "
+                f"({eq}) with {origin}: at {x0[P_CH] / 1e5:g} bar it must be {need} "
+                f"(pressure and holder spring {F_push:.0f} N, friction band +-{band:.0f} N)")
