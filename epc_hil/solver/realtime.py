@@ -41,8 +41,8 @@ GAS_STEP = 500e-6  # s, default
 
 # Layout of the work vector, the kernel's one array besides u and d: each array argument
 # costs about 0.1 us in the call itself, a twentieth of a quiet period's work.
-DT, N_GAS, N_HALF = 0, 1, 2  # period; gas substeps; valve substeps per half gas substep
-XS = 3  # the state x (the stepper's x is a view of it)
+DT, N_GAS, N_HALF, ACC = 0, 1, 2, 3  # period; gas substeps; valve substeps per half gas substep; piston acceleration
+XS = 4  # the state x (the stepper's x is a view of it)
 PS = XS + N_STATES  # the live parameters p (the stepper's p is a view of it)
 F = PS + P.N_P  # derivative buffer (N_STATES)
 TRIAL = F + N_STATES  # a state where a valve's rates are tried (Jacobian columns, far side)
@@ -266,10 +266,19 @@ def _forget_what_changed(u, d, p, dt, seen, memo):
 
 
 @jit
-def _gas_substep(x, mid, d, p, H, f):
-    """Explicit Euler of m_ch and p_ch; ``mid`` holds the valve strokes of the substep's middle."""
+def _gas_substep(x, mid, d, p, H, f, acc):
+    """Explicit Euler of m_ch and p_ch at the substep's middle: ``mid`` holds the valve strokes
+    there, and the piston is carried there with ``acc``, its acceleration over the last substep.
+
+    The chamber's volume work follows the piston closely (a snap-back of the clutch compresses
+    the gas within milliseconds): taken at the substep's start it lags by half a substep, the
+    first-order error that set the piston travel error. A stuck piston stays where it is.
+    """
     for j in range(M_CH, N_STATES):
         mid[j] = x[j]
+    if x[V_PST] != 0.0:
+        mid[V_PST] = x[V_PST] + 0.5 * H * acc
+        mid[X_PST] = x[X_PST] + 0.5 * H * (x[V_PST] + 0.25 * H * acc)
     model.chamber_rhs(mid, d, p, f)
     x[M_CH] += H * f[M_CH]
     x[P_CH] += H * f[P_CH]
@@ -350,8 +359,10 @@ def _advance(w, u, d):
         for k in range(N_VALVES):
             if moving & (1 << k):
                 _valve_substeps(k, x, u[k], U_sup, p, h, n_half, False, f, trial, lin)
-        _gas_substep(x, mid, d, p, H, f)
+        _gas_substep(x, mid, d, p, H, f, w[ACC])
+        v_old = x[V_PST]
         _piston_substep(x, d, p, load_x, load_F, H)
+        w[ACC] = (x[V_PST] - v_old) / H
     for j in range(N_STATES):
         if abs(x[j]) < TINY:
             x[j] = 0.0
@@ -394,6 +405,7 @@ class RealTimeStepper(Stepper):
     def x(self, value) -> None:
         self._x[:] = value
         self._work[MEMO:LOAD] = 0.0  # what the valves' modes learnt was about the old state
+        self._work[ACC] = 0.0
 
     @property
     def p(self) -> np.ndarray:
