@@ -137,8 +137,9 @@ def valve_delays(trace: Trace, profile, x_seat, x_full) -> dict:
     """Opening and closing delays of each valve's first pulse in ``profile``.
 
     Opening: from the duty's rise until the armature reaches full stroke ``x_full[k]``;
-    closing: from its fall until the armature is back on the seat ``x_seat[k]``. None when
-    the trace ends first; valves never driven are left out.
+    closing: from its fall until the armature is back on the seat ``x_seat[k]``, only for a
+    valve whose armature left the seat during the pulse. None when the trace ends first (or,
+    for opening, when the valve never reaches full stroke); valves never driven are left out.
     """
     delays = {"open": {}, "close": {}}
     for k, valve in enumerate(VALVES):
@@ -149,8 +150,10 @@ def valve_delays(trace: Trace, profile, x_seat, x_full) -> dict:
         off = np.flatnonzero((profile.u[:, k] == 0.0) & (profile.t > t_on))
         x = trace.column(f"x_{valve}")
         delays["open"][valve] = _first_after(trace.t, t_on, x >= x_full[k])
-        if len(off):
-            delays["close"][valve] = _first_after(trace.t, profile.t[off[0]], x <= x_seat[k])
+        t_off = profile.t[off[0]] if len(off) else np.inf
+        lifted = np.any((trace.t >= t_on) & (trace.t <= t_off) & (x > x_seat[k]))
+        if len(off) and lifted:
+            delays["close"][valve] = _first_after(trace.t, t_off, x <= x_seat[k])
     return delays
 
 

@@ -6,6 +6,7 @@ import pytest
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import CASES, INITIAL_STATES
 from epc_hil.plant.params import load_params
+from epc_hil.plant.profile import Profile
 from epc_hil.plant.state import D_NOMINAL, M_CH, P_CH, X_PST
 from epc_hil.solver.reference import ReferenceStepper
 from epc_hil.solver.simulate import simulate
@@ -186,3 +187,16 @@ def test_an_open_exhaust_valve_lets_ambient_air_into_a_chamber_below_it(params):
     s.advance(u, D_NOMINAL, 1.0)
     assert s.x[P_CH] == pytest.approx(1.0e5, rel=1e-3)
     assert s.x[M_CH] > x0[M_CH]
+
+
+def test_a_valve_that_never_opens_has_no_closing_delay(params):
+    """At 8 V the small valve's 1.67 N of magnetic force never beats its 4.99 N preload."""
+    d = D_NOMINAL.copy()
+    d[0] = 8.0
+    profile = Profile.from_segments([(0.0, (0.0,) * 4, d), (0.05, (1.0, 0.0, 0.0, 0.0), d), (0.25, (0.0,) * 4, d)])
+    trace = simulate(ReferenceStepper(params, INITIAL_STATES["engaged"]), profile, 0.4, 1e-4)
+    x_seat = [params.p[P.valve_index(k, P.X_LIM1)] for k in range(4)]
+    x_full = [params.p[P.valve_index(k, P.X_LIM2)] for k in range(4)]
+    delays = valve_delays(trace, profile, x_seat, x_full)
+    assert delays["open"] == {"sl": None} and delays["close"] == {}
+    assert trace.column("x_sl").max() == 0.0

@@ -1,4 +1,5 @@
-"""The two comparisons with the paper in docs/plant.md: figures and the numbers quoted there.
+"""The clutch characteristic and the two comparisons with the paper in docs/plant.md: figures
+and the numbers quoted there.
 
 Run from the repository root: ``.venv/bin/python docs/figures/comparisons.py``.
 """
@@ -11,14 +12,51 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from epc_hil.paths import MODEL_DIR  # noqa: E402
+from epc_hil.plant import clutch  # noqa: E402
 from epc_hil.plant.cases import CASES  # noqa: E402
 from epc_hil.plant.params import load_params  # noqa: E402
 from epc_hil.solver.reference import ReferenceStepper  # noqa: E402
 from epc_hil.solver.simulate import simulate  # noqa: E402
 
 HERE = Path(__file__).parent
-CURVES = {"default curve (model/load_curve.csv)": None,
-          "degressive curve (load_curve_degressive.csv)": HERE / "load_curve_degressive.csv"}
+CURVES = {"default: the clutch's springs (model/clutch.toml)": None,
+          "linear alternative (model/load_curve_linear.csv)": MODEL_DIR / "load_curve_linear.csv"}
+
+
+def characteristic_figure(params):
+    """The default load curve, the springs it is made of, and the two rest states' bands."""
+    c = clutch.read_clutch(MODEL_DIR / "clutch.toml")
+    z = np.linspace(0.0, 8e-3, 4001)
+    parts = clutch.components(c, z)
+    keep = parts["x"] <= c["x_span"]
+    x = parts["x"][keep] * 1e3
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(x, parts["F"][keep] / 1e3, color="black", lw=2, label="release load F_load (default)")
+    ax.plot(x, parts["diaphragm"][keep] / 1e3, "--", label="diaphragm spring / i (Almen-László)")
+    ax.plot(x, parts["cushion"][keep] / 1e3, "--", label="cushion spring / i")
+    ax.plot(x, parts["leaf"][keep] / 1e3, "--", label="leaf springs / i")
+    linear = load_params(load_curve=CURVES["linear alternative (model/load_curve_linear.csv)"])
+    ax.plot(linear.load_x * 1e3, linear.load_F / 1e3, ":", color="grey", label="linear alternative")
+    v = params.values
+    for x_mm, gauge, tag in ((0.0, 0.0, "(80)"), (15.43, 3e5, "(82)")):
+        push = gauge * v["A_pst"] + v["c_hsp"] * (v["x_hsp0"] - x_mm * 1e-3)
+        band = v["mu_pst"] * gauge * v["A_pst"]
+        ax.errorbar([x_mm], [push / 1e3], yerr=[[band / 1e3], [band / 1e3]], fmt="o", color="tab:red", capsize=4)
+        ax.annotate(f"rest {tag}", (x_mm, push / 1e3), textcoords="offset points", xytext=(6, -14), color="tab:red")
+    ax.set_xlabel("piston (bearing) travel x_pst [mm]")
+    ax.set_ylabel("force at the bearing [kN]")
+    ax.set_ylim(0, 10)
+    ax.set_xlim(0, 22)
+    ax.set_title(f"Clutch characteristic: lever ratio i = {parts['i']:.1f}, clamp load {parts['F_clamp'] / 1e3:.1f} kN")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(HERE / "load_curve.png", dpi=120)
+    F = params.load_F
+    print(f"load curve: {F[0]:.0f} N at 0 mm, maximum {F.max():.0f} N at {params.load_x[F.argmax()] * 1e3:.1f} mm, "
+          f"{np.interp(0.01543, params.load_x, F):.0f} N at 15.43 mm, {np.interp(0.022, params.load_x, F):.0f} N at 22 mm; "
+          f"clamp load {parts['F_clamp']:.0f} N")
 
 
 def run(params, name):
@@ -27,6 +65,7 @@ def run(params, name):
 
 
 def main():
+    characteristic_figure(load_params())
     traces = {}
     for label, curve in CURVES.items():
         params = load_params(load_curve=curve)
@@ -39,10 +78,14 @@ def main():
         axes[0].plot(tr.t, p / 1e5, color=colour, label=label)
         axes[1].plot(tr.t, tr.column("x_pst") * 1e3, color=colour)
         fill = (tr.t > 0.06) & (tr.t < 0.25)
-        rise = np.diff(p)[fill[1:]]
-        print(f"disengage-both, {label}: p_ch falls during the fill: {(rise < 0).any()} "
-              f"(smallest rise {rise.min() / 1e2:.2f} hPa per 0.1 ms); "
+        q = p[fill]
+        fall = np.max(np.maximum.accumulate(q) - q)
+        print(f"disengage-both, {label}: largest fall of p_ch during the fill {fall:.0f} Pa; "
               f"peak {p.max() / 1e5:.3f} bar at {tr.t[p.argmax()]:.4f} s, end {p[-1] / 1e5:.3f} bar")
+    for label, runs in traces.items():
+        tr = runs["engage-both"]
+        q = tr.column("p_ch")[(tr.t > 0.06) & (tr.t < 0.85)]
+        print(f"engage-both, {label}: largest rise of p_ch while venting {np.max(q - np.minimum.accumulate(q)):.0f} Pa")
     axes[0].set_ylabel("p_ch [bar]")
     axes[1].set_ylabel("x_pst [mm]")
     axes[1].set_xlabel("time [s] (load valves open 0.05-0.25 s)")

@@ -117,7 +117,8 @@ def _runs(args):
 
 def _summary(name, trace, delays) -> str:
     def ms(kind):
-        items = [f"{v} {d * 1e3:.1f} ms" for v, d in delays[kind].items() if d is not None]
+        items = [f"{v} {d * 1e3:.1f} ms" if d is not None else f"{v} never" for v, d in delays[kind].items()
+                 if d is not None or kind == "open"]
         return f"{kind} " + (" ".join(items) if items else "-")
 
     p_peak = trace.column("p_ch").max()
