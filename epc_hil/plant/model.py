@@ -20,6 +20,12 @@ from epc_hil.plant.state import (
 
 N_VALVES = 4  # sl, bl feed the chamber; se, be vent it
 
+# Where each group of SIGNAL_NAMES starts (compile-time constants of ``signals``).
+S_U_TERM = state.SIGNAL_NAMES.index("u_term_sl")
+S_FLOW = state.SIGNAL_NAMES.index("r_sl")
+S_T_CH = state.SIGNAL_NAMES.index("T_ch")
+S_DIST = state.SIGNAL_NAMES.index("U_sup")
+
 @jit
 def u_term(md, i, U_sup, r_DS, U_BR, mode):
     """Solenoid terminal voltage U_sup - u_pws (Table 2, eqs. 47-49) under the power-stage mode."""
@@ -241,13 +247,13 @@ def signals(x, u, d, p, load_x, load_F, out):
         out[j] = x[OUTPUT_STATES[j]]
     for k in range(N_VALVES):
         b = P.VALVE_BASE + k * P.N_VALVE_P
-        out[6 + k] = u_term(u[k], x[3 * k + I], d[U_SUP], p[P.R_DS], p[P.U_BR], p[b + P.PWS_MODE])
+        out[S_U_TERM + k] = u_term(u[k], x[3 * k + I], d[U_SUP], p[P.R_DS], p[P.U_BR], p[b + P.PWS_MODE])
     T_ch = chamber_temperature(x[M_CH], x[P_CH], x[X_PST], p)
     for k in range(N_VALVES):
-        out[10 + k] = valve_flow(k, x, d, p, T_ch)
-    out[14] = T_ch
-    for j in range(5):
-        out[15 + j] = d[j]
+        out[S_FLOW + k] = valve_flow(k, x, d, p, T_ch)
+    out[S_T_CH] = T_ch
+    for j in range(len(state.DIST_NAMES)):
+        out[S_DIST + j] = d[j]
 
 
 # Codes of domain_violation beyond the state indices 0..15 (a non-finite state).

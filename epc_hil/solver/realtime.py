@@ -13,7 +13,8 @@ plant falls into blocks that each get the treatment their stiffness asks for
   rule on substeps of at most ``valve_step``, with a forward-difference Jacobian of its
   three states, re-linearised on the far side of a stop edge it crosses.
 - **chamber gas** (m_ch, p_ch): slow; explicit Euler on substeps of at most ``gas_step``,
-  with the valve strokes of the substep's middle.
+  with the valve strokes of the substep's middle and the piston carried there by its last
+  acceleration.
 - **piston**: implicit Euler in velocity with Coulomb friction as a set-valued force, so it
   sticks at exactly v = 0 while static friction holds it instead of chattering.
 
@@ -48,7 +49,7 @@ F = PS + P.N_P  # derivative buffer (N_STATES)
 TRIAL = F + N_STATES  # a state where a valve's rates are tried (Jacobian columns, far side)
 MID = TRIAL + N_STATES  # the valve strokes of the gas substep's middle, and the gas state
 LIN = MID + N_STATES  # the valves' linear algebra, laid out as below
-SEEN = LIN + 18 + 9 * N_VALVES  # the period, U_sup, the duties and p of the last period
+SEEN = LIN + 18 + 9 * N_VALVES  # the period, U_sup, the duties and p of the last period, as below
 MEMO = SEEN + 2 + N_VALVES + P.N_P  # what each valve's mode learnt, laid out as below
 LOAD = MEMO + 5 * N_VALVES  # the load curve: load_x, then load_F
 # Within LIN: an iteration matrix I - (h/2) J (row-major), the rates at the step's start,
@@ -59,6 +60,8 @@ W, RATE, BASE, INCR, JAC = 0, 9, 12, 15, 18
 # stay as they were: at rest (1) or not (0); the stop it is held on (0: none known); there
 # d(di/dt)/di of the current, and da/dx, da/dv of the armature's acceleration.
 RESTING, HELD_SIDE, HELD_RATE, HELD_DA_DX, HELD_DA_DV = range(5)
+# Within SEEN: the period, U_sup, the four duties, then p.
+SEEN_DT, SEEN_U_SUP, SEEN_U, SEEN_P = 0, 1, 2, 2 + N_VALVES
 
 EDGE_SPLIT = 8  # parts of a valve substep that reaches or leaves a stop
 # Forward-difference perturbation of each valve state (A, m/s, m).
@@ -251,16 +254,16 @@ def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial, memo):
 def _forget_what_changed(u, d, p, dt, seen, memo):
     """Clear the memo of every valve whose inputs changed since the last period."""
     n_p = p.size
-    same = seen[0] == dt and seen[1] == d[U_SUP]
+    same = seen[SEEN_DT] == dt and seen[SEEN_U_SUP] == d[U_SUP]
     for j in range(n_p):
-        same = same and seen[2 + N_VALVES + j] == p[j]
+        same = same and seen[SEEN_P + j] == p[j]
     if not same:
-        seen[0], seen[1] = dt, d[U_SUP]
+        seen[SEEN_DT], seen[SEEN_U_SUP] = dt, d[U_SUP]
         for j in range(n_p):
-            seen[2 + N_VALVES + j] = p[j]
+            seen[SEEN_P + j] = p[j]
     for k in range(N_VALVES):
-        if not same or seen[2 + k] != u[k]:
-            seen[2 + k] = u[k]
+        if not same or seen[SEEN_U + k] != u[k]:
+            seen[SEEN_U + k] = u[k]
             memo[5 * k + RESTING] = 0.0
             memo[5 * k + HELD_SIDE] = 0.0
 
