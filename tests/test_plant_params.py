@@ -52,13 +52,14 @@ def test_parameter_vector_is_read_only(params):
 
 
 def test_load_curve_is_read_in_metres_and_newtons():
-    linear = load_params(load_curve=MODEL_DIR / "load_curve_linear.csv")
+    linear = load_params()
     assert linear.load_x[0] == 0.0 and linear.load_x[-1] == pytest.approx(0.022)
     assert np.all(np.diff(linear.load_x) > 0)
     assert linear.load_F[0] == 1500.0 and linear.load_F[-1] == 9300.0
 
 
-def test_the_default_curve_is_the_clutch_springs_tabulated_every_tenth_of_a_millimetre(params):
+def test_the_clutch_springs_are_tabulated_every_tenth_of_a_millimetre():
+    params = load_params(load_curve=MODEL_DIR / "clutch.toml")
     assert params.load_origin.endswith("clutch.toml")
     assert params.load_x[-1] == pytest.approx(0.025) and np.allclose(np.diff(params.load_x), 1e-4)
     assert np.all(np.isfinite(params.load_F)) and params.load_F.min() >= 0.0
@@ -144,7 +145,7 @@ def test_a_load_curve_that_breaks_a_rest_state_names_file_and_point(tmp_path, ro
 
 def test_a_parameter_set_that_breaks_a_rest_state_is_refused():
     with pytest.raises(ConfigError, match=r"clutch\.toml: F_load = 7249 N at x_pst = 15.43 mm breaks rest state \(82\)"):
-        load_params(overrides={"mu_pst": 0.0})  # no friction band: (82) is 7 N from balance
+        load_params(overrides={"mu_pst": 0.0}, load_curve=MODEL_DIR / "clutch.toml")  # (82) is 7 N off
 
 
 def _clutch_file(tmp_path, **changes):

@@ -1,6 +1,6 @@
 """The statements of the paper's Section 10 (verification), on the reference solver.
 
-Each test states what the model gives with the default clutch (``model/clutch.toml``) and
+Each test states what the model gives with the clutch's springs (``model/clutch.toml``) and
 reverse flow on; ``docs/plant.md`` ("The paper's Section 10") explains the figures.
 """
 
@@ -11,7 +11,7 @@ from scipy.optimize import brentq
 from epc_hil.plant import model
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import CASES, INITIAL_STATES
-from epc_hil.plant.params import load_params
+from epc_hil.plant.params import CLUTCH_SPRINGS, load_params
 from epc_hil.plant.state import D_NOMINAL, M_CH, P_AMB, P_SUP, T_AMB, T_SUP, X_PST
 from epc_hil.solver.reference import ReferenceStepper
 from epc_hil.solver.simulate import simulate
@@ -21,7 +21,7 @@ T_ON, T_OFF = {"dis": 0.05, "en": 0.05}, {"dis": 0.25, "en": 0.85}
 
 @pytest.fixture(scope="module")
 def params():
-    return load_params()
+    return load_params(load_curve=CLUTCH_SPRINGS)
 
 
 @pytest.fixture(scope="module")

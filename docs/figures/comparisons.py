@@ -20,7 +20,7 @@ from epc_hil.solver.reference import ReferenceStepper  # noqa: E402
 from epc_hil.solver.simulate import simulate  # noqa: E402
 
 HERE = Path(__file__).parent
-CURVES = {"default: the clutch's springs (model/clutch.toml)": None,
+CURVES = {"the clutch's springs (model/clutch.toml)": MODEL_DIR / "clutch.toml",
           "linear alternative (model/load_curve_linear.csv)": MODEL_DIR / "load_curve_linear.csv"}
 
 
@@ -32,7 +32,7 @@ def characteristic_figure(params):
     keep = parts["x"] <= c["x_span"]
     x = parts["x"][keep] * 1e3
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(x, parts["F"][keep] / 1e3, color="black", lw=2, label="release load F_load (default)")
+    ax.plot(x, parts["F"][keep] / 1e3, color="black", lw=2, label="release load F_load (clutch.toml)")
     ax.plot(x, parts["diaphragm"][keep] / 1e3, "--", label="diaphragm spring / i (Almen-László)")
     ax.plot(x, parts["cushion"][keep] / 1e3, "--", label="cushion spring / i")
     ax.plot(x, parts["leaf"][keep] / 1e3, "--", label="leaf springs / i")
@@ -65,7 +65,7 @@ def run(params, name):
 
 
 def main():
-    characteristic_figure(load_params())
+    characteristic_figure(load_params(load_curve=MODEL_DIR / "clutch.toml"))
     traces = {}
     for label, curve in CURVES.items():
         params = load_params(load_curve=curve)

@@ -1,7 +1,7 @@
 """The plant's parameters: Table 7 and the load curve from ``model/``, as one flat vector.
 
-The load curve is the table of ``model/clutch.toml``'s springs (``epc_hil.plant.clutch``) or a
-CSV table of the user's own clutch; either way it must be a function of x_pst, finite, never
+The load curve is a CSV table (the default ``model/load_curve_linear.csv``, or the user's
+own clutch's) or the table of a clutch's springs (``model/clutch.toml``, ``epc_hil.plant.clutch``); either way it must be a function of x_pst, finite, never
 negative, and keep the paper's two rest states (eqs. 80 and 82) at rest with the parameters.
 
 Compiled code takes ``Params.p`` (float64) and indexes it through the constants below.
@@ -40,7 +40,11 @@ from epc_hil.plant import clutch
 from epc_hil.plant.state import VALVES
 
 DEFAULT_TABLE = MODEL_DIR / "table7.toml"
-DEFAULT_LOAD_CURVE = MODEL_DIR / "clutch.toml"
+# The clutch's springs (model/clutch.toml) give the physical, degressive curve; the default
+# stays the nearly linear table until the reference ECU copes with the falling branch
+# (docs/plant.md, "The clutch characteristic").
+DEFAULT_LOAD_CURVE = MODEL_DIR / "load_curve_linear.csv"
+CLUTCH_SPRINGS = MODEL_DIR / "clutch.toml"
 
 # Every file entry: unit, and whether the value must be > 0 ("pos") or >= 0 ("nonneg").
 SCHEMA = {
