@@ -21,7 +21,7 @@ from epc_hil.solver.simulate import simulate  # noqa: E402
 
 HERE = Path(__file__).parent
 CURVES = {"the clutch's springs (model/clutch.toml)": MODEL_DIR / "clutch.toml",
-          "linear alternative (model/load_curve_linear.csv)": MODEL_DIR / "load_curve_linear.csv"}
+          "linear alternative (model/load_curve.csv)": MODEL_DIR / "load_curve.csv"}
 
 
 def characteristic_figure(params):
@@ -36,7 +36,7 @@ def characteristic_figure(params):
     ax.plot(x, parts["diaphragm"][keep] / 1e3, "--", label="diaphragm spring / i (Almen-László)")
     ax.plot(x, parts["cushion"][keep] / 1e3, "--", label="cushion spring / i")
     ax.plot(x, parts["leaf"][keep] / 1e3, "--", label="leaf springs / i")
-    linear = load_params(load_curve=CURVES["linear alternative (model/load_curve_linear.csv)"])
+    linear = load_params(load_curve=CURVES["linear alternative (model/load_curve.csv)"])
     ax.plot(linear.load_x * 1e3, linear.load_F / 1e3, ":", color="grey", label="linear alternative")
     v = params.values
     for x_mm, gauge, tag in ((0.0, 0.0, "(80)"), (15.43, 3e5, "(82)")):

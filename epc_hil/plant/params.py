@@ -1,6 +1,6 @@
 """The plant's parameters: Table 7 and the load curve from ``model/``, as one flat vector.
 
-The load curve is a CSV table (the default ``model/load_curve_linear.csv``, or the user's
+The load curve is a CSV table (the default ``model/load_curve.csv``, or the user's
 own clutch's) or the table of a clutch's springs (``model/clutch.toml``, ``epc_hil.plant.clutch``); either way it must be a function of x_pst, finite, never
 negative, and keep the paper's two rest states (eqs. 80 and 82) at rest with the parameters.
 
@@ -43,7 +43,7 @@ DEFAULT_TABLE = MODEL_DIR / "table7.toml"
 # The clutch's springs (model/clutch.toml) give the physical, degressive curve; the default
 # stays the nearly linear table until the reference ECU copes with the falling branch
 # (docs/plant.md, "The clutch characteristic").
-DEFAULT_LOAD_CURVE = MODEL_DIR / "load_curve_linear.csv"
+DEFAULT_LOAD_CURVE = MODEL_DIR / "load_curve.csv"
 CLUTCH_SPRINGS = MODEL_DIR / "clutch.toml"
 
 # Every file entry: unit, and whether the value must be > 0 ("pos") or >= 0 ("nonneg").
