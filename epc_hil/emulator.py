@@ -22,6 +22,7 @@ from epc_hil.codec.database import Matrix, load
 from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.errors import ConfigError, SimulationError
+from epc_hil.j1939.node import node_for
 from epc_hil.plant.cases import initial_state
 from epc_hil.plant.params import Params, load_params
 from epc_hil.plant.state import D_NOMINAL, SIGNAL_NAMES
@@ -42,6 +43,7 @@ from epc_hil.solver import make_stepper
 log = logging.getLogger("epc_hil.runtime")
 DEFAULT_INITIAL = "engaged"
 DEFAULT_PERIOD = 1e-3  # s
+BOOT_BOUND = 1.0  # s of bus time a closed-loop run allows the actuator's boot and address claim
 _CLOCKS = {"realtime": RealTimeClock, "virtual": VirtualClock}
 
 
@@ -111,6 +113,7 @@ class Emulator:
         on_event: Callable[[FaultRecord], None] | None = None,
         report: Report = _log_bus_event,
         components: Sequence[Component] = (),
+        network: bool = True,
     ):
         if clock not in (None, *_CLOCKS):
             raise ConfigError(f"clock {clock!r}: not one of {', '.join(_CLOCKS)}")
@@ -142,12 +145,17 @@ class Emulator:
             link = BusLink(opener, report)
         self._clock_kind = clock
         self._run = None if self.scenario is None else ScenarioRun(self.scenario, self._event)
+        # The actuator as a J1939 node when the mapping gives it a NAME (docs/can.md). Offline
+        # there is no bus to claim an address on: it is on the network from the start, for DM1.
+        j1939 = node_for(PlantCodec(self.matrix)) if network else None
+        if j1939 is not None and bus is False:
+            j1939.go_online(0.0)
         # Every input is read and the bus opened before the outputs are: a start that fails
         # leaves no earlier log or trace touched, and closes the bus.
         made = []
         try:
             self.loop = PeriodLoop(link, codec, stepper, _CLOCKS[clock or "virtual"](period), scenario=self._run,
-                                   components=components)
+                                   components=components, j1939=j1939)
             if log:
                 self.loop.frame_log = FrameLog(log)
                 made.append(self.loop.frame_log)
@@ -269,13 +277,19 @@ class Emulator:
         every = 1 if node is None else max(1, round(node.period / self.period))
         n = scenario.periods
         try:
-            for k in range(n + 1):
+            # On a bus, simulated time stands still while the actuator claims its address: the
+            # run goes on until the plant has covered the scenario (bounded, for a node that
+            # never gets on the network).
+            boot = 0 if self.loop.j1939 is None or self.channel is None else round(BOOT_BOUND / self.period)
+            for k in range(n + 1 + boot):
+                if boot and self.t >= scenario.duration + 0.5 * self.period:
+                    break
                 if node is not None and k % every == 0:
                     node.tick(self.t)
                 if each_period is not None:
                     each_period(self)
                 # Offline runs end on the last boundary; closed-loop runs complete its period.
-                self.step(advance=k < n or node is not None)
+                self.step(advance=k < n or node is not None or bool(boot))
         except SimulationError as exc:
             self._error = str(exc)
         return self.outcome()

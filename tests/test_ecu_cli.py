@@ -29,6 +29,8 @@ def test_ecu_alone_on_the_bus_sends_protected_zero_commands_then_reports_the_sil
         codec.receive(msg, 0.0)
     listener.shutdown()
     assert rc == 1 and "sensor-timeout" in out and "no valid p_ch within 0.2 s" in out
+    claim, *frames = frames  # the J1939 address claim of the TCU goes first
+    assert claim.arbitration_id == 0x18EEFF03 and bytes(claim.data) == load().j1939["TCU"].name.data
     assert 30 <= len(frames) <= 60  # every 5 ms for 0.2 s, and a last one on leaving
     assert codec.counts["ok"] == len(frames)  # counter and CRC right on every frame
     assert not codec.command(0.0)[0].any()

@@ -7,6 +7,7 @@ import pytest
 
 from epc_hil.cli import main
 from epc_hil.errors import ConfigError
+from epc_hil.j1939.node import HOLD_OFF
 from epc_hil.live.stream import UdpStream, parse_udp_url
 from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES, STATE_NAMES
 from tests.test_runtime_loop import Bench, duties
@@ -85,7 +86,7 @@ def test_run_streams_from_the_command_line(receiver, capsys):
     assert main(["run", "-i", "virtual", "-c", "stream-cli", "--clock", "virtual", "--duration", "0.1",
                  "--stream", f"udp://127.0.0.1:{port}", "--stream-rate", "200"]) == 0
     got = datagrams(receiver)
-    assert len(got) == 20
+    assert len(got) == round((0.1 + HOLD_OFF) * 200)  # on the loop's clock: the address claim's hold-off too
     assert f"streaming to udp://127.0.0.1:{port} at 200 Hz" in capsys.readouterr().err
 
 

@@ -13,13 +13,14 @@ import pytest
 
 from epc_hil.cli import main
 from epc_hil.codec import EcuCodec
+from epc_hil.j1939.node import HOLD_OFF, is_network_frame
 
 
 def assert_ends_saying_stopped(frames):
     """The log's sent frames end in the status frames once more, sealed in step with the cyclic
     ones and saying ``Stopped``, after ``Running`` all along."""
     ecu, states, names = EcuCodec(), [], []
-    for msg in (m for m in frames if not m.is_rx):
+    for msg in (m for m in frames if not m.is_rx and not is_network_frame(m)):
         assert ecu.receive(msg, 0.0), ecu.receiver.last_outcome
         names.append(ecu.receiver.last_message)
         if names[-1] == "EPC_Status":
@@ -63,11 +64,11 @@ def test_a_virtual_clock_run_logs_frames_traces_the_plant_and_prints_the_summary
     printed = capsys.readouterr()
     assert "<- EPC_ValveCmd" in printed.err and "-> EPC_Chamber" in printed.err
     out = printed.out
-    assert re.search(r"cycles 200 ", out)
+    assert re.search(rf"cycles {200 + round(HOLD_OFF / 1e-3)} ", out)  # the address claim's hold-off, then 200
     for line in ("lateness", "execution", "frames out", "protection errors 0", "command timeouts"):
         assert line in out
     frames = list(can.LogReader(log))
-    sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", out.split("frames out")[1].split("\n")[0]))
+    sent = sum(int(n) for n in re.findall(r"\w+ (\d+)", out.split("frames out")[1].split("\n")[0]))
     assert len(frames) == sent > 50
     assert_ends_saying_stopped(frames)
     rows = list(csv.reader(open(trace)))
@@ -95,7 +96,8 @@ def test_a_stop_signal_closes_a_complete_readable_log_and_prints_the_summary(tmp
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     lines, seen = _stderr_lines(proc), []
     try:
-        while not (seen and seen[-1].startswith("t ")):  # the first live status line
+        # the second live status line (0.4 s): past the address claim's 0.25 s hold-off
+        while sum(line.startswith("t ") for line in seen) < 2:
             seen.append(lines.get(timeout=120))
             assert seen[-1] is not None, "".join(seen[:-1])
         proc.send_signal(stop)
@@ -106,7 +108,7 @@ def test_a_stop_signal_closes_a_complete_readable_log_and_prints_the_summary(tmp
     assert proc.returncode == 0
     assert f"stopped: {stop.name}" in summary
     out = next(line for line in summary.splitlines() if line.startswith("frames out"))
-    sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", out))
+    sent = sum(int(n) for n in re.findall(r"\w+ (\d+)", out))
     frames = list(can.LogReader(log))
     assert len(frames) == sent > 10
     assert all(not m.is_rx for m in frames)

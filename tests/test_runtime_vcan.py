@@ -162,7 +162,7 @@ def test_sigterm_leaves_a_complete_blf_of_both_directions(emulator_and_ecu):
     summary = proc.stdout.read()
     assert proc.returncode == 0 and "stopped: SIGTERM" in summary
     frames = list(can.LogReader(log))
-    sent = sum(int(n) for n in re.findall(r"EPC_\w+ (\d+)", next(
+    sent = sum(int(n) for n in re.findall(r"\w+ (\d+)", next(  # the matrix's and J1939's
         line for line in summary.splitlines() if line.startswith("frames out"))))
     received = sum(int(n) for n in re.findall(r"(\d+)", next(
         line for line in summary.splitlines() if line.startswith("frames in"))))

@@ -1,6 +1,9 @@
 import json
 
+import pytest
+
 from epc_hil.cli import main
+from epc_hil.j1939.node import HOLD_OFF
 from epc_hil.scenarios.runner import EXAMPLES
 
 SCRIPTED = '''
@@ -96,4 +99,5 @@ def test_a_live_run_marks_every_fault_event_in_the_frame_log(tmp_path, capsys, r
           "--log", str(log)])
     assert "apply  offset (sensor.offset" in capsys.readouterr().err
     markers = [line for line in log.read_text().splitlines() if "sensor.offset" in line]
-    assert len(markers) == 1 and markers[0].split()[0] == "0.010000"
+    # on the log's clock, the scenario's 0.01 s come after the actuator's address-claim hold-off
+    assert len(markers) == 1 and float(markers[0].split()[0]) == pytest.approx(HOLD_OFF + 0.01)

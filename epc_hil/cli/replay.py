@@ -92,7 +92,7 @@ def replay_one(reader, args, log_out, trace_out) -> dict:
 
     emulator = Emulator(dbc=args.dbc, mapping=args.mapping, params=plant_params(args), initial=args.initial,
                         solver=args.solver, period=args.period, clock=args.clock, log=log_out, trace=trace_out,
-                        trace_rate=args.trace_rate)
+                        trace_rate=args.trace_rate, network=False)  # a model of the recording: no address claim
     player_bus = can.Bus(interface="virtual", channel=emulator.channel)
     player = Player(reader, player_bus, emulator.codec.matrix,
                     report=lambda text: print(f"  {text}", file=sys.stderr))

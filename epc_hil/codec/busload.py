@@ -13,6 +13,8 @@ import cantools
 
 from epc_hil.codec.database import DEFAULT_DBC
 from epc_hil.errors import ConfigError
+from epc_hil.j1939.node import DM1_MIN_GAP
+from epc_hil.j1939.transport import BAM_SPACING
 
 
 def frame_bits(length: int, extended: bool) -> int:
@@ -34,10 +36,21 @@ class BusLoad:
         return sum(self.per_message.values())
 
 
-def bus_load(dbc_path: str | Path | None = None, bitrate: int | None = None) -> BusLoad:
+def j1939_intervals(bam_spacing: float = BAM_SPACING) -> dict[str, float]:
+    """The least time between two 8-byte frames of the actuator's own J1939 traffic, at its
+    worst (epc_hil.j1939): DM1 changing as often as it may (single frames ``DM1_MIN_GAP``
+    apart), and at the same time BAM sessions following each other, whose frames keep the
+    BAM spacing between sessions too. The one-off address claim is left out; answers to
+    requests go at the requester's rate and are its load."""
+    return {"DM1 (single frame, on every change)": DM1_MIN_GAP,
+            "DM1 (TP.BAM, sessions back to back)": bam_spacing}
+
+
+def bus_load(dbc_path: str | Path | None = None, bitrate: int | None = None, j1939: bool = True) -> BusLoad:
     """Worst-case load of every message at its GenMsgCycleTime; a message sent on event counts
-    at its GenMsgDelayTime (the least time between two of its frames). Bitrate: the DBC's
-    ``Baudrate`` attribute unless given."""
+    at its GenMsgDelayTime (the least time between two of its frames); with ``j1939``, the
+    actuator's J1939 traffic (``j1939_intervals``) too. Bitrate: the DBC's ``Baudrate``
+    attribute unless given."""
     path = Path(dbc_path or DEFAULT_DBC)
     db = cantools.database.load_file(str(path))
     attributes = db.dbc.attributes if db.dbc else {}
@@ -53,4 +66,7 @@ def bus_load(dbc_path: str | Path | None = None, bitrate: int | None = None) -> 
             raise ConfigError(f"{path}: message {m.name} has neither GenMsgCycleTime nor GenMsgDelayTime")
         intervals[m.name] = interval_ms / 1000.0
         per_message[m.name] = frame_bits(m.length, m.is_extended_frame) / intervals[m.name] / bitrate
+    for name, interval in (j1939_intervals() if j1939 else {}).items():
+        intervals[name] = interval
+        per_message[name] = frame_bits(8, extended=True) / interval / bitrate
     return BusLoad(bitrate, per_message, intervals)

@@ -5,6 +5,7 @@ carries and how SI units convert to the signal's unit. Both are read once, at st
 the small frozen objects below; any mismatch is a ConfigError naming file, message and signal.
 """
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,9 @@ from epc_hil.codec.e2e import DATA_ID_MODES, PROFILES, CheckParams, Custom, Cust
 from epc_hil.codec.layout import Field, counts_within
 from epc_hil.errors import ConfigError
 from epc_hil.files import check_keys, read_toml
+from epc_hil.j1939.config import KEYS as J1939_NM_KEYS
+from epc_hil.j1939.config import node_configs
+from epc_hil.j1939.node import NodeConfig
 from epc_hil.paths import DBC_DIR
 from epc_hil.plant.state import INPUT_NAMES, SIGNAL_NAMES
 
@@ -46,7 +50,7 @@ E2E_KEYS = {profile: {"profile", "crc", "counter", *keys} for profile, keys in (
     ("custom", {"data_id", "data_id_mode", "polynomial", "init", "xorout", "counter_max", "max_delta_counter"}),
 )}
 CODEC_KEYS = {"command_timeout"}
-J1939_KEYS = {"match_pgn", "addresses"}
+J1939_KEYS = {"match_pgn", "addresses", *J1939_NM_KEYS}
 # What the plant accepts of every input: duty cycles in [0, 1] (the paper's IC3; the steppers
 # refuse anything else). A command signal must not decode outside it.
 INPUT_DOMAIN = (0.0, 1.0)
@@ -105,6 +109,7 @@ class Matrix:
     command_timeout: float
     match_pgn: bool
     addresses: dict[str, int]  # J1939 source address of each DBC node that has one
+    j1939: dict[str, NodeConfig]  # the J1939 nodes (a NAME of [j1939.name]) by DBC node
     dbc_path: Path
     mapping_path: Path
 
@@ -214,10 +219,11 @@ class _Loader:
             command_timeout=self.command_timeout(),
             match_pgn=self.match_pgn(),
             addresses=self.addresses(),
+            j1939={},
             dbc_path=self.dbc_path, mapping_path=self.path,
         )
         self.check_directions(matrix)
-        return matrix
+        return dataclasses.replace(matrix, j1939=self.j1939_nodes(matrix))
 
     def message(self, where: str, name: str):
         try:
@@ -452,6 +458,11 @@ class _Loader:
             if isinstance(address, bool) or not isinstance(address, int) or not 0 <= address <= 253:
                 raise self.fail(f"[j1939.addresses] {node}", f"a source address is 0..253, not {address!r}")
         return dict(addresses)
+
+    def j1939_nodes(self, matrix: Matrix) -> dict[str, NodeConfig]:
+        """The J1939 nodes; the actuator, which sends the sensor frames, diagnoses."""
+        actuator = next((m.sender for m in matrix.messages_of(matrix.signals)), None)
+        return node_configs(self.table("j1939"), matrix.addresses, actuator, self.path, self.fail)
 
     def check_directions(self, matrix: Matrix) -> None:
         """A message carries one kind: inputs, control, sensor signals or status."""

@@ -17,7 +17,8 @@ class EcuCodec(Node):
 
     def __init__(self, matrix: Matrix | None = None):
         self.matrix = m = matrix or load()
-        own = m.addresses.get(m.messages_of(m.inputs)[0].sender)
+        self.sender = m.messages_of(m.inputs)[0].sender  # this side's DBC node
+        own = m.addresses.get(self.sender)
         self.receiver = Receiver(m, m.signals + m.status, own)
         self.transmitter = Transmitter(m, m.inputs)
         self.host = Transmitter(m, m.control)

@@ -66,7 +66,7 @@ class Receiver:
         self.inboxes = {m.name: Inbox(m, tuple(b for b in bindings if b.message == m.name))
                         for m in matrix.messages_of(bindings)}
         self._match_pgn = matrix.match_pgn
-        self._own = own_address
+        self.own_address = own_address
         # Frames of the matrix this side does not listen to are told apart from strangers. A
         # frame is known by its identifier and its format: a CAN FD frame with the identifier
         # of a classical CAN message is no such message (nor the reverse).
@@ -91,7 +91,7 @@ class Receiver:
             return hit
         pgn, destination = j1939_pgn(msg.arbitration_id)
         hit = self._by_pgn.get((pgn, fd))
-        if isinstance(hit, Inbox) and destination not in (None, J1939_GLOBAL, self._own):
+        if isinstance(hit, Inbox) and destination not in (None, J1939_GLOBAL, self.own_address):
             return NOT_FOR_US
         return hit
 
@@ -183,6 +183,7 @@ class Transmitter:
         self._cyclic = tuple(box for box in self.outboxes.values() if box.message.cycle_time)
         self.settings = {name: box.settings for name, box in self.outboxes.items()}
         self._names = {box.arbitration_id: name for name, box in self.outboxes.items()}
+        self.origin = 0.0  # s: the schedule's time zero
         self.clamped = 0  # values clamped into their DBC range on the way out
         self.sent = 0
         self._rng = np.random.default_rng(seed)
@@ -192,6 +193,13 @@ class Transmitter:
 
     def message_of(self, frame: can.Message) -> str:
         return self._names.get(frame.arbitration_id, "")
+
+    def readdress(self, address: int) -> None:
+        """Every 29-bit frame from now on carries J1939 source address ``address``."""
+        for box in self.outboxes.values():
+            if box.message.is_extended:
+                box.arbitration_id = (box.arbitration_id & ~0xFF) | address
+        self._names = {box.arbitration_id: name for name, box in self.outboxes.items()}
 
     def apply(self, settings: dict[str, dict]) -> None:
         """Reset every message's ``TxSettings``, then set the given ones (by message name)."""
@@ -213,11 +221,11 @@ class Transmitter:
     def due(self, t: float) -> list[Outbox]:
         """The cyclic messages whose next slot has come at time ``t`` (at most one frame each).
 
-        Slots lie on a fixed grid (phase + k * cycle), so late calls neither drift nor burst.
+        Slots lie on a fixed grid (origin + phase + k * cycle), so late calls neither drift nor burst.
         """
         due = []
         for box in self._cyclic:
-            slot = math.floor((t - box.message.phase + _SLOT_EPS) / box.message.cycle_time)
+            slot = math.floor((t - self.origin - box.message.phase + _SLOT_EPS) / box.message.cycle_time)
             if slot != box.slot and slot >= 0:
                 box.slot = slot
                 due.append(box)
@@ -226,6 +234,12 @@ class Transmitter:
     def reset(self) -> None:
         for box in self.outboxes.values():
             box.slot, box.counter = None, -1
+
+    def start(self, t: float) -> None:
+        """Lay the schedule from ``t`` on: each message's next frame at t + its start delay."""
+        self.origin = t
+        for box in self.outboxes.values():
+            box.slot = None
 
     def _gauss(self) -> float:
         if self._noise_at == _NOISE_BATCH:

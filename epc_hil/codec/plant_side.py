@@ -35,7 +35,8 @@ class PlantCodec(Node):
         if not self.command_timeout > 0.0:
             raise EpcHilError(f"command timeout must be positive, not {self.command_timeout}")
         tx_messages = m.messages_of(m.signals, m.status)
-        own = m.addresses.get(tx_messages[0].sender) if tx_messages else None
+        self.sender = tx_messages[0].sender if tx_messages else None  # this side's DBC node
+        own = m.addresses.get(self.sender)
         self.receiver = Receiver(m, m.inputs + m.control, own)
         self.transmitter = Transmitter(m, m.signals + m.status, seed)
         self._input_slots = {name: [INPUT_NAMES.index(b.name) if b in m.inputs else -1 for b in box.bindings]
@@ -155,6 +156,16 @@ class PlantCodec(Node):
                 raise EpcHilError(f"run state {state!r} is not in the value table ({', '.join(self._run_states)})")
             merged["run_state"] = self._run_states[state]
         return merged
+
+    def start(self, t: float) -> None:
+        """The cyclic frames start at ``t``, each at its start delay after it (the J1939 node
+        let the application on the bus), so that they stay staggered."""
+        self.transmitter.start(t)
+
+    def readdress(self, address: int) -> None:
+        """Send from J1939 source address ``address`` from now on (the node claimed another)."""
+        self.transmitter.readdress(address)
+        self.receiver.own_address = address
 
     def reset(self) -> None:
         """Forget the command, the alive counters and the schedule, as a power cycle would.

@@ -50,6 +50,7 @@ class ClutchEcu:
         self._next = 0  # index of the program's next step
         self._shift: GearShift | None = None
         self.seen: dict[str, float] = {}  # newest valid value of each sensed signal
+        self.dtcs: list = []  # the DTCs of the actuator's last DM1
 
     @property
     def fault(self) -> LatchedFault | None:
@@ -70,6 +71,13 @@ class ClutchEcu:
 
     def protection_error(self, t: float, message: str, why: str) -> None:
         self.watch.protection_error(t, message, why)
+
+    def diagnostics(self, t: float, lamps: int, dtcs) -> None:
+        """The actuator's DM1 changed: its lamp byte and its (DTC, occurrence count) pairs."""
+        self.dtcs = [dtc for dtc, _ in dtcs]
+        said = ", ".join(f"{dtc} (x{count})" for dtc, count in dtcs) or "no DTC"
+        self._say(t, f"actuator DM1: {said}")
+        self.watch.diagnostics(t, lamps, self.dtcs)
 
     def step(self, t: float) -> np.ndarray:
         """The duty cycles (VALVES order) to command at ``t``."""

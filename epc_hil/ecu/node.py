@@ -15,6 +15,7 @@ from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.codec.frames import PROTECTION_ERRORS
 from epc_hil.ecu.controller import ClutchEcu
 from epc_hil.ecu.recording import EcuRecording
+from epc_hil.j1939.node import node_for
 from epc_hil.plant.state import SIGNAL_NAMES
 
 
@@ -32,6 +33,12 @@ class EcuNode:
         # Failed frames are named by message: by J1939 PGN, whatever address sent them.
         self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
         self._outcomes = self.codec.counts
+        # As a J1939 node (when the mapping gives the ECU a NAME): it claims its address before
+        # it commands, and reads the actuator's DM1, which it finds by the actuator's NAME.
+        self.j1939 = node_for(self.codec)
+        senders = {box.message.sender for box in self.codec.receiver.inboxes.values()}
+        self._actuator = next((m.j1939[s] for s in senders if s in m.j1939), None)
+        self._dm1: tuple | None = None
 
     @property
     def period(self) -> float:
@@ -44,6 +51,9 @@ class EcuNode:
 
     def receive(self, t: float, msg: can.Message) -> None:
         """One frame from the bus."""
+        if self.j1939 is not None and self.j1939.receive(msg, t):
+            self._diagnostics(t)
+            return
         before = {k: self._outcomes[k] for k in PROTECTION_ERRORS}
         if self.codec.receive(msg, t):
             fresh = np.flatnonzero(self.codec.signal_time == t)
@@ -53,6 +63,19 @@ class EcuNode:
         for kind in PROTECTION_ERRORS:
             if self._outcomes[kind] > before[kind]:
                 self.ecu.protection_error(t, self._name(msg), kind)
+
+    def _diagnostics(self, t: float) -> None:
+        """Hand the actuator's DM1 to the ECU when what it says has changed."""
+        if self._actuator is None:
+            return
+        node = self.j1939
+        address = node.address_of(self._actuator.name, self._actuator.address)
+        if address not in node.heard:
+            return
+        dm1 = (node.heard_lamps[address], tuple(node.heard[address]))
+        if dm1 != self._dm1:
+            self._dm1 = dm1
+            self.ecu.diagnostics(t, *dm1)
 
     def drain(self, t: float) -> None:
         while (msg := self.bus.recv(timeout=0)) is not None:
@@ -66,9 +89,15 @@ class EcuNode:
             self.recording.add(t, self.ecu.x_set, self.ecu.seen, self.duties, self.ecu.phase)
 
     def send(self, t: float, duties: np.ndarray) -> None:
-        """The command frame(s) carrying ``duties``, with counter and CRC."""
+        """The command frame(s) carrying ``duties``, with counter and CRC, once the ECU's J1939
+        address is claimed (its network-management frames go first)."""
         self.duties = duties
-        for frame in self.codec.command_frames(duties, t):
+        frames = []
+        if self.j1939 is not None:
+            frames = self.j1939.frames_due(t)
+        if self.j1939 is None or self.j1939.may_transmit(t):
+            frames += self.codec.command_frames(duties, t)
+        for frame in frames:
             self.bus.send(frame)
             self.frames_out += 1
 

@@ -8,6 +8,7 @@ resumes by itself on a flickering sensor is worse than one that stops.
 from dataclasses import dataclass
 
 from epc_hil.errors import ConfigError
+from epc_hil.j1939.dtc import LAMPS
 
 
 @dataclass(frozen=True)
@@ -32,8 +33,8 @@ class WatchParams:
 
 @dataclass(frozen=True)
 class LatchedFault:
-    """Why the ECU stopped: ``kind`` is sensor-timeout, protection, implausible-pressure or
-    implausible-position."""
+    """Why the ECU stopped: ``kind`` is sensor-timeout, protection, implausible-pressure,
+    implausible-position or actuator-stop."""
 
     kind: str
     t: float
@@ -85,6 +86,12 @@ class FaultWatch:
         self._failures[message] = n
         if n >= self.params.n_protection:
             self._latch("protection", t, f"{n} consecutive failed frames of {message} ({why})")
+
+    def diagnostics(self, t: float, lamps: int, dtcs) -> None:
+        """The actuator's DM1: its red stop lamp (J1939-73: a fault severe enough to stop)
+        latches ``actuator-stop``; an amber warning alone does not, the sensor checks judge it."""
+        if (lamps >> LAMPS["red"]) & 0b11 == 0b01:
+            self._latch("actuator-stop", t, "DM1 red stop lamp on: " + ", ".join(str(d) for d in dtcs))
 
     def tick(self, t: float) -> None:
         """Check the timeouts at ``t``: the cyclic one once a signal has come (the bus and the

@@ -18,6 +18,12 @@ class ScenarioHook(Protocol):
     fault_bits: int
     """The active faults as the status frame's bit field."""
 
+    active_faults: list
+    """The active faults as (kind, parameters) pairs: what a J1939 node's DTC table reads."""
+
+    dm1: frozenset
+    """Set by the loop each period: the DTCs of the emulator's last DM1."""
+
     def start(self, stepper: Stepper, codec: object, d: np.ndarray) -> None:
         """Set the starting conditions before the first period: ``stepper.reset``, ``d`` in place,
         and keep ``stepper`` and ``codec`` to act on later."""

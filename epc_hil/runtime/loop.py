@@ -15,6 +15,7 @@ from concurrent.futures import Future
 import numpy as np
 
 from epc_hil.errors import EpcHilError, SimulationError
+from epc_hil.j1939.node import J1939Node
 from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
@@ -50,8 +51,14 @@ class PeriodLoop:
         frame_log: FrameLog | None = None,
         trace: PlantTrace | None = None,
         components: Sequence[Component] = (),
+        j1939: J1939Node | None = None,
     ):
         self.link, self.codec, self.stepper, self.clock = link, codec, stepper, clock
+        self.j1939 = j1939
+        self._address = j1939.config.address if j1939 is not None else None
+        # whether the application's frames went out last period (a node online from the start,
+        # as offline, lets them out at once)
+        self._sending = j1939 is None or j1939.may_transmit(clock.deadline)
         self.period = clock.period
         self.d = (D_NOMINAL if d is None else d).astype(float).copy()
         self.scenario, self.frame_log, self.trace = scenario, frame_log, trace
@@ -95,12 +102,14 @@ class PeriodLoop:
         # period: a flood then waits in the receive queue instead of stretching the period,
         # and with it the time to the fail-safe.
         until = started + DRAIN_SHARE * self.period if self.clock.realtime else None
+        j1939 = self.j1939
         for msg, t_rx in self.link.drain(t_bus, self.clock.arrival(), until):
-            for component in components:
-                if component.receive(msg, t_bus):
-                    break
-            else:
-                self.codec.receive(msg, t_rx)
+            if j1939 is None or not j1939.receive(msg, t_bus):
+                for component in components:
+                    if component.receive(msg, t_bus):
+                        break
+                else:
+                    self.codec.receive(msg, t_rx)
             self._log(msg, is_rx=True)
         if self._requests:
             self._serve_requests()
@@ -108,22 +117,31 @@ class PeriodLoop:
             component.boundary(self, t)
         self._obey(t)
         self.u, self.timed_out = self.codec.command(t_bus)
-        if self.scenario is not None:
+        # While the J1939 node boots and claims its address, the plant and the scenario wait:
+        # simulated time starts when the actuator is on the network (docs/runtime.md).
+        booting = j1939 is not None and j1939.booting(t_bus)
+        if self.scenario is not None and not booting:
             self.scenario.step(t, self.d)
         signals = self.plant_signals = self.stepper.signals(self.u, self.d)
-        if self.scenario is not None:
+        if self.scenario is not None and not booting:
             signals = self.scenario.sense(t, signals)
         self.signals = signals
         self._measure_rtf()
-        frames = self.codec.frames_due(t_bus, signals, self.status())
+        sending = j1939 is None or j1939.may_transmit(t_bus)
+        if sending and not self._sending:
+            self.codec.start(t_bus)
+        self._sending = sending
+        frames = self.codec.frames_due(t_bus, signals, self.status()) if sending else []
         for component in components:
             frames += component.frames_due(t_bus)
         if self.scenario is not None:
             frames = self.scenario.transmit(t, frames)
+        if j1939 is not None:
+            frames = self._network(t_bus) + frames
         self._send(t_bus, frames)
         if self.trace is not None:
             self.trace.sample(t, self.stepper.x, self.u, self.d)
-        if advance and not self.paused:
+        if advance and not self.paused and not booting:
             self.stepper.advance(self.u, self.d, self.period)
         execution = time.perf_counter() - started
         self.execution.add(execution)
@@ -164,6 +182,8 @@ class PeriodLoop:
         self.stepper.reset(self._x0, t)
         self.codec.reset()
         self._t_reset = t
+        if self.j1939 is not None:
+            self.j1939.power_cycle(self.clock.deadline)
 
     def _obey(self, t: float) -> None:
         """The test host's control frame: run, pause, reset (a power cycle), scenario event."""
@@ -177,11 +197,23 @@ class PeriodLoop:
             elif req.request == "TriggerEvent" and self.scenario is not None:
                 self.scenario.trigger(t, req.event_id)
 
+    def _network(self, t_bus: float) -> list:
+        """The J1939 node's frames due, and the codec's frames moved to wherever its address went."""
+        faults = self.scenario.active_faults if self.scenario is not None else ()
+        frames = self.j1939.frames_due(t_bus, faults)
+        if self.scenario is not None:
+            self.scenario.dm1 = self.j1939.dm1_sent
+        if self.j1939.address is not None and self.j1939.address != self._address:
+            self._address = self.j1939.address
+            self.codec.readdress(self._address)
+        return frames
+
     def _send(self, t_bus: float, frames) -> None:
         for msg in frames:
             if self.link.send(t_bus, msg):
                 self._log(msg, is_rx=False)
-                self.frames_out[self.codec.message_of(msg) or f"0x{msg.arbitration_id:X}"] += 1
+                name = self.codec.message_of(msg) or (self.j1939 and self.j1939.message_of(msg))
+                self.frames_out[name or f"0x{msg.arbitration_id:X}"] += 1
 
     def _log(self, msg, is_rx: bool) -> None:
         if self.frame_log is not None:
@@ -269,6 +301,8 @@ class PeriodLoop:
         # The scenario's bus faults end with the run: the last word must reach the ECU intact.
         self.codec.apply_tx({})
         t_bus = self.clock.now()
+        if self.j1939 is not None and not self.j1939.may_transmit(t_bus):
+            return  # not on the network (booting, or its address lost): nothing may go out
         self._send(t_bus, self.codec.status_frames(t_bus, {**self.status(), "run_state": self._final_state}))
 
     # -- what it reports ----------------------------------------------------------------------
@@ -312,5 +346,7 @@ class PeriodLoop:
             "command_timeouts": self.codec.timeouts,
             "clamped_out": self.codec.transmitter.clamped,
             "bus": {k: v for k, v in self.link.counts.items() if v},
+            **({} if self.j1939 is None else {"j1939": {**self.j1939.counts, "address": self.j1939.address,
+                                                        "transport": dict(self.j1939.transport.counts)}}),
             "stopped_by": self._stop_reason,
         }

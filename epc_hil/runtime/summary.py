@@ -55,6 +55,11 @@ def format_summary(s: dict) -> str:
         f"  values clamped on the way out {s.get('clamped_out', 0)}",
         "bus  " + _counts(s["bus"]),
     ]
+    if "j1939" in s:
+        j = dict(s["j1939"])
+        address, transport = j.pop("address"), j.pop("transport")
+        where = f"address 0x{address:02X}" if address is not None else "no address"
+        lines.append(f"j1939  {where}  {_counts(j)}  transport: {_counts(transport)}")
     if s.get("stopped_by"):
         lines.append(f"stopped: {s['stopped_by']}")
     return "\n".join(lines)

@@ -14,7 +14,8 @@ the virtual clock, and of the offline runner alike. Each period, at the boundary
 ``apply`` and ``clear`` inject and clear faults at run time, as a file's events would.
 ``finish(t)`` closes the run and gives the verdicts. Every applied and cleared fault is a
 ``FaultRecord`` in ``records``, goes to ``on_event`` and to the ``epc_hil.scenarios`` logger;
-``fault_bits`` is the status frame's active-fault field (bit i: ``GROUPS[i]``).
+``fault_bits`` is the status frame's active-fault field (bit i: ``GROUPS[i]``), ``active_faults``
+what the J1939 node's DTC table reads; the loop sets ``dm1`` to the DTCs of the emulator's last DM1.
 """
 
 import logging
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError, SignalDomainError
+from epc_hil.j1939.dtc import fault_parameters
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import INITIAL_STATES
 from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, SIGNAL_NAMES, STATE_NAMES, T_AMB, X_PST
@@ -129,6 +131,7 @@ class ScenarioRun:
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
         self.fault_bits = 0
         self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
+        self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
         """Reset the plant to the scenario's initial state and disturbances; check every fault
@@ -173,6 +176,11 @@ class ScenarioRun:
         for a in self.active:
             a.fault.model(ctx, t)
         self.codec.apply_tx(ctx.tx)
+
+    @property
+    def active_faults(self) -> list[tuple[str, dict]]:
+        """The active faults as (kind, parameters with their defaults), for the DTC table."""
+        return [(a.event.kind.name, fault_parameters(a.event.kind.name, a.event.params)) for a in self.active]
 
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``
@@ -229,7 +237,7 @@ class ScenarioRun:
                     a.fault.sense(sensed, t)
         if self._sensor_faults and not np.isfinite(sensed).all():
             self._not_a_number(sensed, t)
-        sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed)
+        sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed, self.dm1)
         for event in self.waiting:
             if event not in self.due and event.when.holds(sample):
                 self.due.append(event)

@@ -4,13 +4,17 @@
 - the states (``STATE_NAMES``: ``p_ch``, ``x_pst``, ``i_sl`` ...), the duties the plant applies
   (``md_sl`` ...), and the disturbances as applied (``U_sup``, ``p_sup``, ``T_amb`` ...);
 - the other signals of the plant (``u_term_sl``, ``r_bl``, ``T_ch`` ...);
-- ``sensed.NAME`` for every signal as the ECU is told it, after the sensor faults.
+- ``sensed.NAME`` for every signal as the ECU is told it, after the sensor faults;
+- ``dm1.SPN.FMI``: 1 while the emulator's last DM1 holds that DTC, else 0, and ``dm1.count``,
+  its number of DTCs (runs through the period loop only: offline runs send no DM1).
 """
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
+from epc_hil.j1939.dtc import MAX_SPN, Dtc
 from epc_hil.plant.state import DIST_NAMES, INPUT_NAMES, SIGNAL_NAMES, STATE_NAMES
 
 SENSED = "sensed."
@@ -27,6 +31,7 @@ class Sample:
     d: np.ndarray
     signals: np.ndarray
     sensed: np.ndarray
+    dm1: frozenset = frozenset()  # the DTCs (epc_hil.j1939.dtc.Dtc) of the emulator's last DM1
 
 
 def _table() -> dict[str, tuple[str, int]]:
@@ -43,8 +48,18 @@ def _table() -> dict[str, tuple[str, int]]:
 VARIABLES = _table()
 
 
+_DM1 = re.compile(r"dm1\.(\d+)\.(\d+)$")
+
+
 def resolve(name: str):
     """A reader of variable ``name`` from a ``Sample``; KeyError if there is no such variable."""
+    if name == "dm1.count":
+        return lambda s: float(len(s.dm1))
+    if m := _DM1.match(name):
+        dtc = Dtc(int(m.group(1)), int(m.group(2)))
+        if not 0 < dtc.spn <= MAX_SPN or dtc.fmi > 31:
+            raise KeyError(name)
+        return lambda s: float(dtc in s.dm1)
     vector, i = VARIABLES[name]
     if vector == "t":
         return lambda s: s.t
