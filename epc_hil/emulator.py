@@ -113,7 +113,7 @@ class Emulator:
         on_event: Callable[[FaultRecord], None] | None = None,
         report: Report = _log_bus_event,
         components: Sequence[Component] = (),
-        network: bool = True,
+        network: bool = False,
     ):
         if clock not in (None, *_CLOCKS):
             raise ConfigError(f"clock {clock!r}: not one of {', '.join(_CLOCKS)}")
@@ -145,8 +145,10 @@ class Emulator:
             link = BusLink(opener, report)
         self._clock_kind = clock
         self._run = None if self.scenario is None else ScenarioRun(self.scenario, self._event)
-        # The actuator as a J1939 node when the mapping gives it a NAME (docs/can.md). Offline
-        # there is no bus to claim an address on: it is on the network from the start, for DM1.
+        # With ``network``, the actuator (and a closed-loop run's reference ECU) is a J1939 node
+        # when the mapping gives it a NAME (docs/can.md), as `epc-hil run` is. Offline there is
+        # no bus to claim an address on: it is on the network from the start, for DM1.
+        self.network = network
         j1939 = node_for(PlantCodec(self.matrix)) if network else None
         if j1939 is not None and bus is False:
             j1939.go_online(0.0)
@@ -300,7 +302,7 @@ class Emulator:
 
         steps, shift = self.scenario.ecu
         bus = LockstepBus(channel=self.channel)
-        return EcuNode(bus, ClutchEcu(steps, EcuParams(shift=shift)), EcuCodec(self.matrix))
+        return EcuNode(bus, ClutchEcu(steps, EcuParams(shift=shift)), EcuCodec(self.matrix), network=self.network)
 
     # -- on the real-time clock ---------------------------------------------------------------
 

@@ -6,20 +6,18 @@ from pathlib import Path
 
 from epc_hil.j1939.dtc import LAMPS, Dtc
 from epc_hil.ecu.watch import FaultWatch, WatchParams
-from epc_hil.plant.params import load_params
-from epc_hil.scenarios.closed_loop import run_closed_loop
+from epc_hil.emulator import Emulator
 from epc_hil.scenarios.format import parse_scenario
-from epc_hil.scenarios.runner import offline_stepper
 
 
 def closed_loop(events):
-    nodes = []
+    """A closed-loop run against the reference ECU; its outcome and the ECU's bus node."""
     scenario = parse_scenario({"name": "ecu", "description": "d", "duration": 1.0,
                                "ecu": {"step": [{"at": 0.05, "setpoint_mm": 10.0}]}, "events": events},
                               Path("ecu.toml"))
-    outcome = run_closed_loop(scenario, offline_stepper(load_params()),
-                              on_period=lambda emulator, node: nodes.append(node) if not nodes else None)
-    return outcome, nodes[0]
+    with Emulator(scenario=scenario, network=True) as emulator:
+        outcome = emulator.run_scenario()
+        return outcome, emulator.reference_ecu
 
 
 def test_red_stop_lamp_from_a_shorted_power_stage_stops_the_ecu():
@@ -28,7 +26,7 @@ def test_red_stop_lamp_from_a_shorted_power_stage_stops_the_ecu():
     assert fault is not None and fault.kind == "actuator-stop" and "SPN 520201 FMI 3" in fault.detail
     assert 0.5 <= fault.t <= 0.51
     assert node.j1939.address == 0x03 and node.j1939.counts["address_claims"] == 1
-    assert any("actuator DM1: SPN 520201 FMI 3 (x1)" in e.text for e in node.ecu.events)
+    assert any("actuator DM1: SPN 520201 FMI 3 (x1)" in e.text for e in node.ecu.notices)
 
 
 def test_amber_warning_alone_is_told_and_kept_but_latches_nothing():

@@ -17,10 +17,11 @@ import pytest
 from epc_hil.codec import PlantCodec, load
 from epc_hil.j1939.node import node_for
 from epc_hil.plant.params import load_params
-from epc_hil.runtime.build import initial_state, make_stepper
+from epc_hil.plant.cases import initial_state
+from epc_hil.solver import make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.scenarios.engine import ScenarioRun
 from epc_hil.scenarios.format import parse_scenario
 
@@ -55,7 +56,7 @@ def emulator(vcan_channel):
     scenario = parse_scenario({"name": "k", "description": "d", "duration": 60.0, "events": TWO_OPEN_COILS},
                               Path("k.toml"))
     codec = PlantCodec(MATRIX)
-    e = Emulator(BusLink(lambda: can.Bus(interface="socketcan", channel=vcan_channel), lambda t, text: None),
+    e = PeriodLoop(BusLink(lambda: can.Bus(interface="socketcan", channel=vcan_channel), lambda t, text: None),
                  codec, make_stepper("realtime", load_params(), initial_state("engaged")), VirtualClock(1e-3),
                  scenario=ScenarioRun(scenario), j1939=node_for(codec))
     yield e

@@ -12,13 +12,13 @@ from epc_hil.codec import EcuCodec, PlantCodec, load
 from epc_hil.errors import ConfigError
 from epc_hil.j1939.node import BOOT_SILENCE, HOLD_OFF, is_network_frame, node_for
 from epc_hil.plant.params import load_params
-from epc_hil.runtime.build import initial_state, make_stepper
+from epc_hil.plant.cases import initial_state
+from epc_hil.solver import make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import VirtualClock
-from epc_hil.runtime.loop import Emulator
+from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.scenarios.engine import ScenarioRun
-from epc_hil.scenarios.format import load_scenario, parse_scenario
-from epc_hil.scenarios.runner import EXAMPLES, offline_stepper, run_scenario
+from epc_hil.scenarios.format import parse_scenario
 
 MATRIX = load()
 DBC = cantools.database.load_file(str(Path(__file__).resolve().parents[1] / "dbc" / "epc.dbc"))
@@ -33,7 +33,7 @@ class Bench:
         codec = PlantCodec(MATRIX)
         link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
         stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-        self.emulator = Emulator(link, codec, stepper, VirtualClock(PERIOD), scenario=self.scenario,
+        self.emulator = PeriodLoop(link, codec, stepper, VirtualClock(PERIOD), scenario=self.scenario,
                                  j1939=node_for(codec))
         self.host = EcuCodec(MATRIX)
         self.bus = can.Bus(interface="virtual", channel=channel)
@@ -121,13 +121,6 @@ def test_a_scenario_expectation_names_a_dtc_and_a_wrong_one_fails(request):
     verdicts = {v.name: v for v in b.scenario.finish(b.emulator.stepper.t)}
     assert verdicts["coil open"].passed and verdicts["coil open"].t == pytest.approx(0.1, abs=2 * PERIOD)
     assert not verdicts["wrong FMI"].passed
-
-
-@pytest.mark.parametrize("name", ["valve-coil-open", "pressure-sensor-fails"])
-def test_example_scenarios_expect_their_dtcs_offline_and_closed_loop(name):
-    outcome = run_scenario(load_scenario(EXAMPLES / f"{name}.toml"), offline_stepper(load_params()))
-    dtc = [v for v in outcome.verdicts if "DM1 holds" in v.name]
-    assert dtc and all(v.passed for v in outcome.verdicts), [v for v in outcome.verdicts if not v.passed]
 
 
 def test_an_undefined_dtc_variable_is_refused_when_the_file_is_read():

@@ -10,19 +10,19 @@ import time
 from pathlib import Path
 
 import can
+import j1939  # can-j1939, of the test extra
 import pytest
 
-j1939 = pytest.importorskip("j1939", reason="can-j1939 is a test dependency: pip install -e '.[test]'")
-
-from epc_hil.codec import PlantCodec, load  # noqa: E402
-from epc_hil.j1939.node import node_for  # noqa: E402
-from epc_hil.plant.params import load_params  # noqa: E402
-from epc_hil.runtime.build import initial_state, make_stepper  # noqa: E402
-from epc_hil.runtime.bus import BusLink  # noqa: E402
-from epc_hil.runtime.clock import VirtualClock  # noqa: E402
-from epc_hil.runtime.loop import Emulator  # noqa: E402
-from epc_hil.scenarios.engine import ScenarioRun  # noqa: E402
-from epc_hil.scenarios.format import parse_scenario  # noqa: E402
+from epc_hil.codec import PlantCodec, load
+from epc_hil.j1939.node import node_for
+from epc_hil.plant.cases import initial_state
+from epc_hil.plant.params import load_params
+from epc_hil.runtime.bus import BusLink
+from epc_hil.runtime.clock import VirtualClock
+from epc_hil.runtime.loop import PeriodLoop
+from epc_hil.scenarios.engine import ScenarioRun
+from epc_hil.scenarios.format import parse_scenario
+from epc_hil.solver import make_stepper
 
 MATRIX = load()
 EPC = MATRIX.addresses["EPC"]
@@ -47,7 +47,7 @@ class Bench:
         codec = PlantCodec(MATRIX)
         link = BusLink(lambda: can.Bus(**bus_kwargs), lambda t, text: None)
         stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-        self.emulator = Emulator(link, codec, stepper, VirtualClock(1e-3), scenario=ScenarioRun(scenario),
+        self.emulator = PeriodLoop(link, codec, stepper, VirtualClock(1e-3), scenario=ScenarioRun(scenario),
                                  j1939=node_for(codec))
         self.node = self.emulator.j1939
         self.heard = []  # (pgn, sa, data) of every whole message can-j1939 passes up

@@ -65,7 +65,7 @@ def _run(args) -> int:
     watch = WatchParams(t_timeout=args.sensor_timeout, t_startup=args.startup_timeout)
     ecu = ClutchEcu(program, EcuParams(shift=shift, watch=watch))
     bus = open_bus(bus_opener(args))
-    node = EcuNode(bus, ecu, codec)
+    node = EcuNode(bus, ecu, codec, network=True)
     stopped = []
     handlers = {s: signal.signal(s, lambda n, _f: stopped.append(n)) for s in STOP_SIGNALS}
     printed = 0

@@ -60,7 +60,7 @@ def _run(args) -> int:
     emulator = Emulator(
         bus_opener(args), dbc=args.dbc, mapping=args.mapping, params=plant_params(args), scenario=args.scenario,
         initial=args.initial, solver=args.solver, period=args.period, clock=args.clock, log=args.log,
-        trace=args.trace, trace_rate=args.trace_rate, report=report_to_stderr,
+        trace=args.trace, trace_rate=args.trace_rate, report=report_to_stderr, network=True,
         on_event=lambda record: print(record, file=sys.stderr))
     scenario = emulator.scenario
     duration = args.duration

@@ -23,7 +23,7 @@ class EcuNode:
     """``ecu`` on ``bus`` through ``codec``; ``tick(t)`` is one period, ``run`` paces them."""
 
     def __init__(self, bus: can.BusABC, ecu: ClutchEcu, codec: EcuCodec | None = None,
-                 recording: EcuRecording | None = None):
+                 recording: EcuRecording | None = None, network: bool = False):
         self.bus, self.ecu = bus, ecu
         self.codec = codec or EcuCodec()
         self.recording = recording
@@ -33,9 +33,9 @@ class EcuNode:
         # Failed frames are named by message: by J1939 PGN, whatever address sent them.
         self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
         self._outcomes = self.codec.counts
-        # As a J1939 node (when the mapping gives the ECU a NAME): it claims its address before
-        # it commands, and reads the actuator's DM1, which it finds by the actuator's NAME.
-        self.j1939 = node_for(self.codec)
+        # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
+        # address before it commands, and reads the actuator's DM1, found by the actuator's NAME.
+        self.j1939 = node_for(self.codec) if network else None
         senders = {box.message.sender for box in self.codec.receiver.inboxes.values()}
         self._actuator = next((m.j1939[s] for s in senders if s in m.j1939), None)
         self._dm1: tuple | None = None
