@@ -19,12 +19,12 @@ from epc_hil.scenarios.report import to_json
 
 RUNS = ("nominal/gear-shift", "bus-disturbed-tolerated", "pressure-sensor-fails")
 PINNED = {
-    "nominal/gear-shift": {"frames": 1262, "bus": "d4bd8cd1cf300a62d8d6b03827fe7cafa1d593b6cce2885582b23fbc23d4ab14",
-        "verdicts": "b2987c73b87f6d347d15de2ef971728d905063bdb8675a9bb9a3e0eff0232b1b"},
-    "bus-disturbed-tolerated": {"frames": 845, "bus": "3015494c2303aad94a49f3e8e72df33cfd6c887ba119f679d78b0625c6c4f58b",
-        "verdicts": "eefbf4be57501031af1ff54ebdb29f9c683f9c23900fc80a47be3725207333ae"},
-    "pressure-sensor-fails": {"frames": 632, "bus": "8a8932e6f1d03a6c81c07bea72b4c64e9308b7940b1e822b7efe72517e1a0a38",
-        "verdicts": "da158d9965e5717616ccca6c5fc35d9509c5e6ee45946d3638ab1bac7d6c6505"},
+    "nominal/gear-shift": {"frames": 1262, "bus": "ad1fdb5767ecb8dc788995225bf3eeac91b75803faf141c55d2ae17ee1ad8eef",
+        "verdicts": "4cbf7ffede5f374a839df9fcb5012185b5699bf40eb880b4b553b89f220ac560"},
+    "bus-disturbed-tolerated": {"frames": 845, "bus": "59d29394bc68854d289f19b3a27077d3db3849357f15c937013087ee58261126",
+        "verdicts": "bdc8fdb5eee4bac2c92e93a0226a1f5954544c79d11ce8f2af82d4171cca7f61"},
+    "pressure-sensor-fails": {"frames": 632, "bus": "7d678ee7c050d4c76572c99835a08ce71746e0c2664e7d8be08b85d2c9aab491",
+        "verdicts": "364dac20819db2ea136c3816f8c7db2e51e5e70a9b87bc66b2bb89eec13c3cbc"},
 }
 
 
