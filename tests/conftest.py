@@ -67,7 +67,7 @@ def vcan_channel():
 
 CHROMIUM = "/usr/bin/chromium"
 NO_BROWSER = ("the browser tests need Debian's chromium ({}) and the python package playwright: "
-              "run scripts/setup as root (apt-get install chromium; pip install -e '.[test]'), "
+              "run scripts/test as root, or apt-get install chromium and pip install -e '.[test]', "
               "or set EPC_HIL_SKIP_BROWSER=1 to skip them explicitly")
 
 
