@@ -63,6 +63,21 @@ def read_toml(path, what: str) -> dict:
     return data
 
 
+def read_unit_table(path, what: str, units: dict[str, str]) -> dict:
+    """A file of ``[key] value, unit, source`` tables (``model/table7.toml``, ``model/clutch.toml``):
+    every key known and given in its unit (``units``); the tables as read."""
+    data = read_toml(path, what)
+    for key, entry in data.items():
+        where = f"{path}: [{key}]"
+        if key not in units:
+            raise ConfigError(f"{where}: unknown parameter")
+        if not isinstance(entry, dict) or not {"value", "unit", "source"} <= entry.keys():
+            raise ConfigError(f"{where}: needs value, unit and source")
+        if entry["unit"] != units[key]:
+            raise ConfigError(f"{where}: unit must be {units[key]!r}, got {entry['unit']!r}")
+    return data
+
+
 def _depth(value) -> int:
     """How deep tables and arrays nest in ``value``, without recursion."""
     deepest, stack = 0, [(value, 0)]

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError
-from epc_hil.files import read_toml
+from epc_hil.files import read_unit_table
 
 # Every entry of the file: unit, and whether it must be > 0 ("pos") or >= 0 ("nonneg").
 SCHEMA = {
@@ -47,17 +47,11 @@ _Z_SAMPLES = 20001  # plate lifts the characteristic is computed at before it is
 def read_clutch(path) -> dict:
     """The clutch's spring parameters from a TOML file of ``[key] value, unit, source`` entries."""
     path = Path(path)
-    data = read_toml(path, "clutch parameters")
+    data = read_unit_table(path, "clutch parameters", {key: unit for key, (unit, _) in SCHEMA.items()})
     values = {}
     for key, entry in data.items():
         where = f"{path}: [{key}]"
-        if key not in SCHEMA:
-            raise ConfigError(f"{where}: unknown parameter")
-        if not isinstance(entry, dict) or not {"value", "unit", "source"} <= entry.keys():
-            raise ConfigError(f"{where}: needs value, unit and source")
-        unit, sign = SCHEMA[key]
-        if entry["unit"] != unit:
-            raise ConfigError(f"{where}: unit must be {unit!r}, got {entry['unit']!r}")
+        sign = SCHEMA[key][1]
         value = entry["value"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ConfigError(f"{where}: value must be a finite number, got {value!r}")

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError
-from epc_hil.files import read_text, read_toml
+from epc_hil.files import read_text, read_unit_table
 from epc_hil.paths import MODEL_DIR
 from epc_hil.plant import clutch
 from epc_hil.plant.state import VALVES
@@ -166,16 +166,9 @@ def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _read_table(path: Path, complete: bool):
-    data = read_toml(path, "parameter file")
+    data = read_unit_table(path, "parameter file", {key: spec[0] for key, spec in SCHEMA.items()})
     values, sources = {}, {}
     for key, entry in data.items():
-        where = f"{path}: [{key}]"
-        if key not in SCHEMA:
-            raise ConfigError(f"{where}: unknown parameter")
-        if not isinstance(entry, dict) or not {"value", "unit", "source"} <= entry.keys():
-            raise ConfigError(f"{where}: needs value, unit and source")
-        if entry["unit"] != SCHEMA[key][0]:
-            raise ConfigError(f"{where}: unit must be {SCHEMA[key][0]!r}, got {entry['unit']!r}")
         values[key] = _check_value(str(path), key, entry["value"])
         sources[key] = str(entry["source"])
     missing = sorted(SCHEMA.keys() - values.keys()) if complete else []
