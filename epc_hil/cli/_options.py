@@ -33,6 +33,14 @@ def _duration(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a duration: {text!r} (e.g. 1ms, 500us, 2.5s)") from None
 
 
+def _number(text: str) -> float:
+    """``text`` as a float, or NaN when it is none, which every range check below refuses."""
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
 def seconds(text: str) -> float:
     """A finite positive duration with an optional unit suffix (us, ms, s); a bare number is
     in seconds."""
@@ -61,10 +69,7 @@ def period(text: str) -> float:
 
 def rate(text: str) -> float:
     """Rows per simulated second: positive, at most ``MAX_RATE``."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    value = _number(text)
     if not 0.0 < value <= MAX_RATE:
         raise argparse.ArgumentTypeError(f"must be a number of Hz in (0, {MAX_RATE:g}]: {text!r}")
     return value
@@ -83,10 +88,7 @@ def shift_count(text: str) -> int:
 
 def finite(text: str) -> float:
     """A finite number (not nan, not inf)."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    value = _number(text)
     if not math.isfinite(value):
         raise argparse.ArgumentTypeError(f"must be a finite number: {text!r}")
     return value
