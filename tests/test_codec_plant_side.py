@@ -292,7 +292,7 @@ def test_out_of_range_sensor_value_is_clamped_into_the_dbc_range_and_nan_is_refu
     for f in plant.frames_due(0.0, s, {}):
         ecu.receive(f, 0.0)
     assert ecu.value("p_ch") == pytest.approx(16e5)
-    assert plant.transmitter.clamped == 1
+    assert plant.transmitter.clamped == 1 and plant.transmitter.clamped_by == {"p_ch": 1}
     s[SIGNAL_NAMES.index("p_ch")] = np.nan
     with pytest.raises(EpcHilError, match="p_ch = nan in EPC_Chamber.P_CH"):
         plant.frames_due(1.0, s, {})

@@ -14,6 +14,7 @@ from epc_hil.ecu.control import BE, BL, SE, SL
 from epc_hil.ecu.shift import PHASES, ShiftParams
 from epc_hil.plant.params import CLUTCH_SPRINGS, LINEAR_TABLE, load_params
 from epc_hil.plant.state import P_CH, X_PST
+from epc_hil.runtime.summary import format_summary
 from epc_hil.scenarios.format import load_scenario, parse_scenario
 from epc_hil.scenarios.runner import EXAMPLES
 
@@ -34,6 +35,7 @@ class Run:
             self.outcome = emulator.run_scenario(each_period=self._sample)
             self._sample(emulator)  # the state the last period ended in
             self.ecu = emulator.reference_ecu.ecu
+            self.summary = emulator.summary()
         t, x, p, *u = np.array(self.rows).T
         self.t, self.x_pst, self.p_ch, self.u = t, x, p, np.array(u).T
 
@@ -132,6 +134,16 @@ def test_gear_shift_opens_the_clutch_fully_without_overshoot_and_ends_closed_and
     end = shift_run.between(shift.done_at + 0.05, np.inf)
     assert shift_run.x_pst[end].max() <= 0.3 * MM and shift_run.p_ch[end].max() <= p.p_vented
     assert not shift_run.u[end].any() and shift_run.ecu.phase == "engaged"
+
+
+def test_the_summary_names_the_signal_clamped_on_the_way_out(shift_run):
+    # The piston rests pressed into its engaged stop (a spring of c_pst, Table 7) by the clutch's
+    # load, some micrometres below X_PST's 0: sent as 0, counted, and named.
+    clamped = shift_run.summary["clamped_out_by"]
+    assert set(clamped) == {"x_pst"} and clamped["x_pst"] == shift_run.summary["clamped_out"] > 0
+    assert -20e-6 < shift_run.x_pst.min() < -0.5e-6
+    assert f"values clamped on the way out {clamped['x_pst']} (x_pst {clamped['x_pst']})" in format_summary(
+        shift_run.summary)
 
 
 def test_gear_shift_slow_engage_switches_the_big_exhaust_valve_on_a_few_times_only(shift_run):

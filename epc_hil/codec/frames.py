@@ -162,7 +162,7 @@ class Outbox:
         self.big_endian = any(f.big_endian for f in message.fields)
         # x = si * gain + bias must lie in [lo - 1/2, hi + 1/2) to round into [lo, hi] raw counts.
         self.plan = tuple((b.gain, b.bias, b.raw_lo - 0.5, b.raw_hi + 0.5, b.raw_lo,
-                           b.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum)
+                           b.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum, b.name)
                           for b in bindings)
         # Unmapped signals send their initial value; counter and CRC bits are overwritten on sealing.
         mapped = {b.field.name for b in bindings}
@@ -184,12 +184,18 @@ class Transmitter:
         self.settings = {name: box.settings for name, box in self.outboxes.items()}
         self._names = {box.arbitration_id: name for name, box in self.outboxes.items()}
         self.origin = 0.0  # s: the schedule's time zero
-        self.clamped = 0  # values clamped into their DBC range on the way out
+        # Values clamped into their DBC range on the way out, by the plant variable they carry.
+        self.clamped_by: dict[str, int] = {}
         self.sent = 0
         self._rng = np.random.default_rng(seed)
         self._noise = self._rng.standard_normal(_NOISE_BATCH).tolist()
         self._noise_at = 0
         self._applied: dict[str, dict] | None = None  # the settings last applied
+
+    @property
+    def clamped(self) -> int:
+        """Values clamped into their DBC range on the way out, in all."""
+        return sum(self.clamped_by.values())
 
     def message_of(self, frame: can.Message) -> str:
         return self._names.get(frame.arbitration_id, "")
@@ -253,7 +259,8 @@ class Transmitter:
         if not settings.enabled:
             return None
         le, be = box.base_le, box.base_be
-        for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, noise, quantum), value in zip(box.plan, values):
+        for plan, value in zip(box.plan, values):
+            gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, noise, quantum, name = plan
             if noise:
                 value += noise * self._gauss()
             if quantum:
@@ -263,7 +270,7 @@ class Transmitter:
                 if x != x:
                     raise _unsendable(box, values, t)
                 x = lo if x < lo else hi
-                self.clamped += 1
+                self.clamped_by[name] = self.clamped_by.get(name, 0) + 1
             raw = (math.floor(x + 0.5) & mask) << shift
             if big:
                 be |= raw

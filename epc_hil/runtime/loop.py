@@ -349,6 +349,7 @@ class PeriodLoop:
             "protection_errors": self.codec.protection_errors,
             "command_timeouts": self.codec.timeouts,
             "clamped_out": self.codec.transmitter.clamped,
+            "clamped_out_by": dict(self.codec.transmitter.clamped_by),
             "bus": {k: v for k, v in self.link.counts.items() if v},
             **({} if self.j1939 is None else {"j1939": {**self.j1939.counts, "address": self.j1939.address,
                                                         "transport": dict(self.j1939.transport.counts)}}),

@@ -77,7 +77,7 @@ def format_summary(s: dict) -> str:
         "frames in   " + _counts(s["frames_in"]),
         "frames out  " + _counts(s["frames_out"]),
         f"protection errors {s['protection_errors']}  command timeouts {s['command_timeouts']}"
-        f"  values clamped on the way out {s.get('clamped_out', 0)}",
+        f"  values clamped on the way out {s.get('clamped_out', 0)}{_by_signal(s.get('clamped_out_by'))}",
         "bus  " + _counts(s["bus"]),
     ]
     if "j1939" in s:
@@ -88,6 +88,11 @@ def format_summary(s: dict) -> str:
     if s.get("stopped_by"):
         lines.append(f"stopped: {s['stopped_by']}")
     return "\n".join(lines)
+
+
+def _by_signal(counts: dict | None) -> str:
+    """`` (x_pst 114)``: which plant variables left their signal's range, and how often."""
+    return f" ({_counts(counts)})" if counts else ""
 
 
 def _counts(counts: dict) -> str:
