@@ -183,7 +183,7 @@ class SupplyDip:
     def start(self, stepper, codec, d):
         self.started_with = d.copy()
 
-    def step(self, t, d):
+    def step(self, t, d, u):
         self.times.append(t)
         if t >= 0.05:
             d[U_SUP], self.fault_bits = 18.0, 1 << 2
@@ -290,7 +290,7 @@ class HotSupplyShortedValve(SupplyDip):
     def start(self, stepper, codec, d):
         self.p = stepper.p
 
-    def step(self, t, d):
+    def step(self, t, d, u):
         d[T_SUP] = 3000.0
         self.p[params.valve_index(INPUT_NAMES.index("md_bl"), params.PWS_MODE)] = params.PWS_SHORTED
 

@@ -28,9 +28,11 @@ class ScenarioHook(Protocol):
         """Set the starting conditions before the first period: ``stepper.reset``, ``d`` in place,
         and keep ``stepper`` and ``codec`` to act on later."""
 
-    def step(self, t: float, d: np.ndarray) -> None:
+    def step(self, t: float, d: np.ndarray, u: np.ndarray) -> None:
         """Apply what is due at simulated time ``t``: write ``d`` in place, ``stepper.p``,
-        the codec's bus fault settings."""
+        the codec's bus fault settings. ``u`` is the command the plant applies this period
+        (the loop's, from the codec). Nothing else writes ``d`` or ``stepper.p``: the scenario
+        may leave them as they are while no fault acts."""
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
         """The signals as the sensors report them (the sensor fault chain)."""

@@ -124,7 +124,7 @@ class PeriodLoop:
         # simulated time starts when the actuator is on the network (docs/runtime.md).
         booting = j1939 is not None and j1939.booting(t_bus)
         if self.scenario is not None and not booting:
-            self.scenario.step(t, self.d)
+            self.scenario.step(t, self.d, self.u)
         signals = self.plant_signals = self.stepper.signals(self.u, self.d)
         if self.scenario is not None and not booting:
             signals = self.scenario.sense(t, signals)

@@ -3,12 +3,14 @@
 ``ScenarioRun`` is the ``epc_hil.runtime.hook.ScenarioHook`` of the period loop, live or on
 the virtual clock, and of the offline runner alike. Each period, at the boundary t:
 
-1. ``step(t, d)``: fires the events that are due (times reached, conditions that held at
+1. ``step(t, d, u)``: fires the events that are due (times reached, conditions that held at
    the last sample, host triggers, durations run out), then rebuilds ``d``, ``Stepper.p`` and
-   the codec's transmit settings from the active faults;
-2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns;
-   the sample (state, duties, disturbances, true and sensed signals) goes to the
-   expectations and to the condition triggers;
+   the codec's transmit settings from the active faults (while none is active they keep the
+   fault-free values of the last rebuild); ``u`` is the command the loop applies;
+2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns
+   (the signals themselves while no fault is active); the sample (state, duties,
+   disturbances, true and sensed signals) goes to the expectations and to the condition
+   triggers;
 3. ``transmit(t, frames)``: the bus faults filter the frames to send.
 
 ``apply`` and ``clear`` inject and clear faults at run time, as a file's events would.
@@ -122,6 +124,7 @@ class ScenarioRun:
         self._order = {id(e): n for n, e in enumerate(scenario.events)}
         self._timed = sorted((e for e in scenario.events if e.at is not None), key=lambda e: e.at)
         self._next_timed = 0
+        self._next_at = self._timed[0].at - _EPS if self._timed else math.inf  # s: when the next one is due
         self.waiting = [e for e in scenario.events if e.when is not None]
         self.on_trigger = [e for e in scenario.events if e.trigger is not None]
         self.due: list[Event] = []  # condition and host triggers to fire at the next boundary
@@ -131,13 +134,14 @@ class ScenarioRun:
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
         self.fault_bits = 0
         self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
+        self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
         self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
         """Reset the plant to the scenario's initial state and disturbances; check every fault
         against the plant's parameters and the codec's messages before the first period.
-        ``codec`` offers ``command(t)``, ``sent_messages``, ``message_of(frame)`` and
-        ``apply_tx(settings)`` as ``epc_hil.codec.plant_side.PlantCodec`` does."""
+        ``codec`` offers ``sent_messages``, ``message_of(frame)`` and ``apply_tx(settings)`` as
+        ``epc_hil.codec.plant_side.PlantCodec`` does."""
         stepper.reset(start_state(self.scenario.start, stepper.p), 0.0)
         d[:] = self.scenario.start.d
         self.attach(stepper, codec, d)
@@ -152,14 +156,28 @@ class ScenarioRun:
 
     # -- 1. the period boundary ----------------------------------------------------------
 
-    def step(self, t: float, d: np.ndarray) -> None:
-        self.u = np.asarray(self.codec.command(t)[0], dtype=float)
-        for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
-            self._stop(a, t, "expire", f"after {a.event.duration:g} s")
+    def step(self, t: float, d: np.ndarray, u: np.ndarray) -> None:
+        """The boundary at ``t``; ``u`` is the command the plant applies over the coming period
+        (what the loop took from the codec), which the samples read as ``md_*``."""
+        self.u = u
+        if self.active:
+            for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
+                self._stop(a, t, "expire", f"after {a.event.duration:g} s")
+        if self.due or t >= self._next_at:
+            self._fire_due(t)
+        # With no fault active, d, p and the transmit settings hold their fault-free values from
+        # the last rebuild on: only the first boundary, and the one after a fault was applied
+        # or cleared, has to write them.
+        if self.active or self._stale:
+            self._rebuild(t, d)
+
+    def _fire_due(self, t: float) -> None:
         due, self.due = self.due, []
-        while self._next_timed < len(self._timed) and t >= self._timed[self._next_timed].at - _EPS:
-            due.append(self._timed[self._next_timed])
+        timed = self._timed
+        while self._next_timed < len(timed) and t >= timed[self._next_timed].at - _EPS:
+            due.append(timed[self._next_timed])
             self._next_timed += 1
+        self._next_at = timed[self._next_timed].at - _EPS if self._next_timed < len(timed) else math.inf
         if due:
             fired = {id(e) for e in due}
             self.waiting = [e for e in self.waiting if id(e) not in fired]
@@ -168,6 +186,10 @@ class ScenarioRun:
                 self._fire(event, t, f"at {event.at:g} s" if event.at is not None
                            else f"when {event.when.text}" if event.when is not None
                            else f"on host trigger {event.trigger}")
+
+    def _rebuild(self, t: float, d: np.ndarray) -> None:
+        """``d``, ``p`` and the transmit settings from their fault-free values, then every active
+        fault acting on them in the order applied."""
         ctx = self.ctx
         ctx.d = d
         np.copyto(d, self.scenario.start.d)
@@ -176,6 +198,7 @@ class ScenarioRun:
         for a in self.active:
             a.fault.model(ctx, t)
         self.codec.apply_tx(ctx.tx)
+        self._stale = False
 
     @property
     def active_faults(self) -> list[tuple[str, dict]]:
@@ -219,6 +242,7 @@ class ScenarioRun:
 
     def _record(self, record: FaultRecord) -> None:
         self.records.append(record)
+        self._stale = True
         self.fault_bits = 0
         for a in self.active:
             self.fault_bits |= 1 << GROUPS.index(a.fault.group)
@@ -230,13 +254,15 @@ class ScenarioRun:
     # -- 2. the signals at the boundary --------------------------------------------------
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
-        sensed = signals.copy()
         if self.active:  # np.errstate costs as much as the rest of this, so only where it acts
+            sensed = signals.copy()
             with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
                 for a in self.active:
                     a.fault.sense(sensed, t)
-        if self._sensor_faults and not np.isfinite(sensed).all():
-            self._not_a_number(sensed, t)
+            if self._sensor_faults and not np.isfinite(sensed).all():
+                self._not_a_number(sensed, t)
+        else:
+            sensed = signals  # as the plant gives them: nothing writes either array after this
         sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed, self.dm1)
         for event in self.waiting:
             if event not in self.due and event.when.holds(sample):
