@@ -9,8 +9,8 @@ the virtual clock, and of the offline runner alike. Each period, at the boundary
    fault-free values of the last rebuild); ``u`` is the command the loop applies;
 2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns
    (the signals themselves while no fault is active); the sample (state, duties,
-   disturbances, true and sensed signals) goes to the expectations and to the condition
-   triggers;
+   disturbances, true and sensed signals) goes to the expectations that may still change
+   and to the condition triggers;
 3. ``transmit(t, frames)``: the bus faults filter the frames to send.
 
 ``apply`` and ``clear`` inject and clear faults at run time, as a file's events would.
@@ -132,6 +132,10 @@ class ScenarioRun:
         self.fired: dict[str, float] = {}
         self.records: list[FaultRecord] = []
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
+        self._feeding = list(self.monitors)  # the monitors a later sample may still change
+        # One sample, its fields replaced at each boundary: conditions read it and keep nothing.
+        none = np.zeros(0)
+        self._sample = Sample(0.0, none, none, none, none, none)
         self.fault_bits = 0
         self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
         self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
@@ -263,12 +267,18 @@ class ScenarioRun:
                 self._not_a_number(sensed, t)
         else:
             sensed = signals  # as the plant gives them: nothing writes either array after this
-        sample = Sample(t, self.stepper.x, self.u, self.ctx.d, signals, sensed, self.dm1)
-        for event in self.waiting:
-            if event not in self.due and event.when.holds(sample):
-                self.due.append(event)
-        for m in self.monitors:
-            m.feed(sample, self.fired.get(m.exp.after))
+        if self.waiting or self._feeding:
+            sample = self._sample
+            sample.t, sample.x, sample.u, sample.d = t, self.stepper.x, self.u, self.ctx.d
+            sample.signals, sample.sensed, sample.dm1 = signals, sensed, self.dm1
+            for event in self.waiting:
+                if event not in self.due and event.when.holds(sample):
+                    self.due.append(event)
+            fired, listening = self.fired, True
+            for m in self._feeding:
+                listening = m.feed(sample, fired.get(m.exp.after)) and listening
+            if not listening:
+                self._feeding = [m for m in self._feeding if m.listening]
         return sensed
 
     def _not_a_number(self, sensed: np.ndarray, t: float) -> None:

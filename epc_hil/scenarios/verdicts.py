@@ -7,6 +7,7 @@ from epc_hil.scenarios.format import Expectation
 from epc_hil.scenarios.variables import Sample, resolve
 
 _EPS = 1e-9  # s: sample times are sums of periods
+_UNSEEN = object()
 
 
 @dataclass
@@ -39,20 +40,27 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
 
     def __init__(self, exp: Expectation, end: float):
         self.exp, self.end = exp, end
-        self.readers = {n: resolve(n) for n in exp.condition.names}
+        self.readers = tuple(resolve(n) for n in exp.condition.names)
         self.verdict: Verdict | None = None  # set once decided
+        # The window of the anchor last seen, kept while the anchor stays: (opens, the first and
+        # the last sample time inside it), or None while the anchor event has not fired.
+        self._anchor: object = _UNSEEN
+        self._bounds: tuple[float, float, float] | None = None
         self.samples = 0
         self.closest: tuple[float, float, dict] | None = None  # (margin, t, values)
         self.became_true: tuple[float, dict] | None = None
         self.last: tuple[float, dict] | None = None
         self.overdue: float | None = None  # the deadline an eventually missed
 
-    def _values(self, sample: Sample) -> dict[str, float]:
-        return {n: read(sample) for n, read in self.readers.items()}
+    def _values(self, sample: Sample) -> tuple[float, ...]:
+        """The condition's variables (in ``condition.names`` order): kept as they are, made a
+        dict only for the verdict, since most samples kept are replaced by later ones."""
+        return tuple([read(sample) for read in self.readers])
 
     def _decide(self, passed: bool, t, values, detail: str, margin: float | None = None):
         e = self.exp
-        self.verdict = Verdict(e.name, e.kind, e.condition.text, passed, t, values or {}, detail, margin)
+        values = dict(zip(e.condition.names, values)) if values else {}
+        self.verdict = Verdict(e.name, e.kind, e.condition.text, passed, t, values, detail, margin)
 
     def _window(self, anchor: float | None) -> tuple[float, float] | None:
         if self.exp.after is not None and anchor is None:
@@ -60,20 +68,35 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
         opens = (anchor or 0.0) + self.exp.start
         return opens, opens + self.exp.span if self.exp.span is not None else self.end
 
-    def feed(self, sample: Sample, anchor: float | None) -> None:
-        window = self._window(anchor)
-        if window is None:
-            return
-        opens, closes = window
+    @property
+    def listening(self) -> bool:
+        """Whether a later sample may still change the verdict: undecided, or an eventually
+        past its deadline that still measures how late it came true."""
+        return self.verdict is None or self.overdue is not None
+
+    def feed(self, sample: Sample, anchor: float | None) -> bool:
+        """Take the sample at ``sample.t``, ``anchor`` the time the ``after`` event fired (None:
+        not yet); whether the monitor is still ``listening``."""
+        if anchor != self._anchor:
+            window = self._window(anchor)
+            self._anchor = anchor
+            self._bounds = None if window is None else (window[0], window[0] - _EPS, window[1] + _EPS)
+        bounds = self._bounds
         t = sample.t
-        if t < opens - _EPS or t > closes + _EPS:
-            return
+        if bounds is None or t < bounds[1] or t > bounds[2]:
+            return self.verdict is None or self.overdue is not None
+        opens = bounds[0]
         if self.verdict is not None:
             # A missed deadline still measures how late the condition came true: the
             # failure's margin (negative, s).
             if self.overdue is not None and self.exp.condition.holds(sample):
                 self.verdict.margin, self.overdue = self.overdue - t, None
-            return
+            return self.overdue is not None
+        self._judge(sample, t, opens)
+        return self.verdict is None or self.overdue is not None
+
+    def _judge(self, sample: Sample, t: float, opens: float) -> None:
+        """An undecided expectation's sample inside its window."""
         holds, margin = self.exp.condition.evaluate(sample)
         self.samples += 1
         if margin != margin:
