@@ -149,7 +149,7 @@ class Emulator:
         # when the mapping gives it a NAME (docs/can.md), as `epc-hil run` is. Offline there is
         # no bus to claim an address on: it is on the network from the start, for DM1.
         self.network = network
-        j1939 = node_for(PlantCodec(self.matrix)) if network else None
+        j1939 = node_for(PlantCodec(self.matrix), answers=True) if network else None
         if j1939 is not None and bus is False:
             j1939.go_online(0.0)
         # Every input is read and the bus opened before the outputs are: a start that fails

@@ -34,7 +34,7 @@ class Bench:
         link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
         stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
         self.emulator = PeriodLoop(link, codec, stepper, VirtualClock(PERIOD), scenario=self.scenario,
-                                 j1939=node_for(codec))
+                                 j1939=node_for(codec, answers=True))
         self.host = EcuCodec(MATRIX)
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.seen: list[tuple[float, can.Message]] = []  # (bus time of the period, frame)
@@ -71,6 +71,32 @@ def test_address_claim_first_then_the_application_staggered_after_the_hold_off(b
         per_period[t] = per_period.get(t, 0) + 1
     assert max(per_period.values()) == 1  # the start delays still keep one frame per period
     assert bench.emulator.stepper.t == pytest.approx(0.3 - HOLD_OFF, abs=2 * PERIOD)  # the plant waited
+
+
+def request(pgn: int, destination: int) -> can.Message:
+    return can.Message(arbitration_id=0x18EA0003 | destination << 8, is_extended_id=True, data=pgn.to_bytes(3, "little"))
+
+
+def test_a_request_for_a_cyclic_pgn_is_answered_with_its_frame_at_once_sealed_in_sequence(bench):
+    bench.run(0.5)
+    for m in (m for _, m in bench.seen):
+        bench.host.receive(m, 0.5)
+    supply = [t for t, m in bench.seen if m.arbitration_id == 0x18FF238C]
+    assert supply[-1] < 0.5 - 0.04  # the last cyclic frame some 50 ms back, the next some 50 ms on
+    start = len(bench.seen)
+    t_request = bench.emulator.clock.deadline + PERIOD
+    bench.run(0.003, send=[request(0xFF23, 0x8C)])
+    bench.run(0.003, send=[request(0xFF2E, 0xFF)])  # global: answered as well
+    answers = [(t, m) for t, m in bench.seen[start:] if m.arbitration_id in (0x18FF238C, 0x18FF2E8C)]
+    assert [(t - t_request, m.arbitration_id) for t, m in answers] == [
+        pytest.approx((0.0, 0x18FF238C)), pytest.approx((0.003, 0x18FF2E8C))]
+    assert not [m for _, m in bench.seen[start:] if m.arbitration_id & 0x3FFFF00 == 0x0E8FF00]  # no NACK
+    before = bench.host.counts["ok"]
+    for _, m in answers:
+        bench.host.receive(m, 0.51)
+    assert bench.host.counts["ok"] == before + 2  # E2E: each the next counter of its message
+    assert DBC.decode_message("EPC_Supply", answers[0][1].data)["P_SUP"] == pytest.approx(9.5, abs=0.01)
+    assert bench.emulator.j1939.counts["answered"] == 2 and bench.emulator.j1939.counts["nacks"] == 0
 
 
 def test_reset_is_a_power_cycle_boot_silence_claim_counters_from_zero(bench):

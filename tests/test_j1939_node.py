@@ -139,6 +139,23 @@ def test_nack_for_an_unsupported_pgn_requested_to_us_none_for_a_global_request(n
     assert nack.arbitration_id == 0x18E8FF8C and bytes(nack.data) == bytes([1, 0xFF, 0xFF, 0xFF, TCU, 0xE5, 0xFE, 0x00])
 
 
+def test_a_request_for_a_pgn_of_the_owner_is_handed_to_it_global_or_to_us_never_nacked():
+    n = J1939Node(NodeConfig(NAME, EPC), answers=frozenset({0xFF20, 0xFF23}))
+    run(n, 100)
+    n.receive(request(0xFF23, EPC), 0.1)  # in the hold-off: kept
+    run(n, 149, start=0.1)
+    assert n.pop_asked() == []
+    assert n.frames_due(0.25) == [] and n.pop_asked() == [0xFF23]  # the frame is the owner's to send
+    n.receive(request(0xFF20, EPC), 0.3)
+    n.receive(request(0xFF20, 0xFF), 0.3)  # the same PGN again within the period: one answer
+    n.receive(request(0xFF23, 0xFF), 0.3)
+    n.receive(request(0xFF21, EPC), 0.3)  # not the owner's: NACKed
+    assert n.pop_asked() == [0xFF20, 0xFF23] and n.pop_asked() == []
+    (nack,) = n.frames_due(0.301)
+    assert bytes(nack.data) == bytes([1, 0xFF, 0xFF, 0xFF, TCU, 0x21, 0xFF, 0x00])
+    assert n.counts["answered"] == 4 and n.counts["nacks"] == 1
+
+
 def test_requests_heard_in_the_hold_off_are_answered_when_it_ends_once_each(n):
     """J1939-81 lets nothing but the claim out for 250 ms; a request heard then is answered
     after, within the 1.25 s its requester waits, instead of being lost."""

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import can
+import cantools
 import j1939  # can-j1939, of the test extra
 import pytest
 
@@ -25,6 +26,7 @@ from epc_hil.scenarios.format import parse_scenario
 from epc_hil.solver import make_stepper
 
 MATRIX = load()
+DBC = cantools.database.load_file(str(Path(__file__).resolve().parents[1] / "dbc" / "epc.dbc"))
 EPC = MATRIX.addresses["EPC"]
 COIL_OPEN_SL_AND_BE = [{"at": 0.0, "apply": "valve.coil_open", "valve": "sl"},
                        {"at": 0.0, "apply": "valve.coil_open", "valve": "be"}]
@@ -48,7 +50,7 @@ class Bench:
         link = BusLink(lambda: can.Bus(**bus_kwargs), lambda t, text: None)
         stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
         self.emulator = PeriodLoop(link, codec, stepper, VirtualClock(1e-3), scenario=ScenarioRun(scenario),
-                                 j1939=node_for(codec))
+                                 j1939=node_for(codec, answers=True))
         self.node = self.emulator.j1939
         self.heard = []  # (pgn, sa, data) of every whole message can-j1939 passes up
         self.claims = []  # (sa, data) of the address claims on the bus, seen raw
@@ -184,6 +186,22 @@ def test_request_for_an_unsupported_pgn_is_nacked_to_can_j1939(bench):
     bench.pump(0.5, until=acks)
     (pgn, sa, data), = acks()
     assert sa == EPC and data[0] == 1 and data[4] == 0x03 and int.from_bytes(data[5:8], "little") == 0xFEE5
+
+
+def test_request_for_a_cyclic_pgn_from_can_j1939_is_answered_with_its_frame(bench):
+    bench.start_peer(0x03, peer_name(0x0EC2))
+    bench.wait_normal()
+    supply = lambda: [h for h in bench.heard if h[0] == 0xFF23 and h[1] == EPC]
+    bench.pump(0.2, until=supply)  # just after a cyclic EPC_Supply: the next one is 100 ms away
+    bench.pump(0.01)
+    bench.heard.clear()
+    t0 = bench.emulator.clock.deadline
+    bench.ca.send_request(0, 0xFF23, EPC)
+    bench.pump(0.5, until=supply)
+    assert supply() and bench.emulator.clock.deadline - t0 < 0.05
+    (_, _, data), = supply()
+    assert DBC.decode_message("EPC_Supply", data)["U_SUP"] == pytest.approx(24.0, abs=0.01)
+    assert not [h for h in bench.heard if h[0] == 0xE800]  # no NACK
 
 
 def test_commanded_address_from_can_j1939_by_bam_moves_the_emulator(bench):

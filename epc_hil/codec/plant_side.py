@@ -50,6 +50,9 @@ class PlantCodec(Node):
             carries_status = box.bindings[0] in m.status
             self._sources[name] = ([b.name if carries_status else SIGNAL_NAMES.index(b.name)
                                     for b in box.bindings], carries_status)
+        # The messages this side sends by broadcast (PDU2) PGN: a J1939 request may ask for each.
+        self.by_pgn = {box.message.pgn: name for name, box in self.transmitter.outboxes.items()
+                       if box.message.pgn is not None and (box.message.pgn >> 8) & 0xFF >= 240}
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
         self._requests = m.choices.get("request", {})
         self._u = np.zeros(N_INPUTS)
@@ -120,10 +123,23 @@ class PlantCodec(Node):
         due = self.transmitter.due(t)
         if not due:
             return []
+        return self._encode(due, t, signals, status)
+
+    def frames_asked(self, pgns, t: float, signals: np.ndarray, status: dict | None = None,
+                     sent=()) -> list[can.Message]:
+        """The frames of the broadcast PGNs a J1939 request asked for (``by_pgn``), now, whatever
+        their schedule, sealed like the cyclic ones; none of a message among ``sent``, this
+        period's frames, whose cyclic frame is the answer."""
+        ids = {f.arbitration_id for f in sent}
+        boxes = [box for box in (self.transmitter.outboxes[self.by_pgn[pgn]] for pgn in pgns)
+                 if box.arbitration_id not in ids]
+        return self._encode(boxes, t, signals, status) if boxes else []
+
+    def _encode(self, boxes, t: float, signals: np.ndarray, status: dict | None) -> list[can.Message]:
         frames = []
         sensed = signals.tolist()  # plain floats: arithmetic on numpy scalars costs more
         merged = None
-        for box in due:
+        for box in boxes:
             sources, carries_status = self._sources[box.message.name]
             if carries_status and merged is None:
                 merged = self._status(t, status or {})

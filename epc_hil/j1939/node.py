@@ -5,8 +5,9 @@ acknowledgements (J1939-21), diagnostics (J1939-73) and the transport under them
 it was a network-management, request, acknowledgement, transport or diagnostic frame, which
 the application codec need not see), ``frames_due(t)`` once per period for what it sends, and
 ``may_transmit(t)``, which the owner asks before sending any frame of its own: not before the
-address is claimed, and never after it was lost. Times are the owner's clock, so runs on the
-virtual clock repeat exactly. See docs/can.md, "Network management" and "Diagnostics".
+address is claimed, and never after it was lost. A request for one of the owner's own PGNs
+(``answers``) is the owner's to answer: ``pop_asked()`` gives those asked since the last call.
+Times are the owner's clock, so runs on the virtual clock repeat exactly. See docs/can.md, "Network management" and "Diagnostics".
 """
 
 from dataclasses import dataclass, field
@@ -74,13 +75,14 @@ class NodeConfig:
 
 
 class J1939Node:
-    def __init__(self, config: NodeConfig, t: float = 0.0):
+    def __init__(self, config: NodeConfig, t: float = 0.0, answers: frozenset[int] = frozenset()):
         self.config = config
         self.name = config.name
+        self.answers = answers  # the owner's PGNs: a request for one is answered with its frame
         self.transport = Transport()
         self.memory = Memory()
         self.counts = {"address_claims": 0, "contentions_won": 0, "contentions_lost": 0, "requests": 0,
-                       "nacks": 0, "commanded_address": 0, "power_cycles": 0}
+                       "answered": 0, "nacks": 0, "commanded_address": 0, "power_cycles": 0}
         self.dm1_sent: frozenset[Dtc] = frozenset()  # the DTCs of the last DM1 sent
         self.heard: dict[int, list[tuple[Dtc, int]]] = {}  # DM1 DTCs last heard from each source
         self.heard_lamps: dict[int, int] = {}
@@ -104,6 +106,7 @@ class J1939Node:
         self.others: dict[int, int] = {}  # address -> NAME value, from the claims heard
         self._cannot_claim_at: float | None = None
         self._held: list[tuple[int, int, bool]] = []  # requests heard in the hold-off: (pgn, source, specific)
+        self._asked: list[int] = []  # the owner's PGNs requested and not yet handed to it
         self.transport.reset()
         self._outbox = []
 
@@ -229,11 +232,22 @@ class J1939Node:
                 self._dm1_pending = bool(self.memory.active)  # their counts start again
             if specific:
                 self._acknowledge(ACK, pgn, source)
+        elif pgn in self.answers:
+            # J1939-21: a node answers a request, global or to it, for a PGN it sends; the owner
+            # sends the message's frame as it stands, the same request twice in a period once.
+            self.counts["answered"] += 1
+            if pgn not in self._asked:
+                self._asked.append(pgn)
         elif specific:  # J1939-21: a request to a global address is never NACKed
             self.counts["nacks"] += 1
             self._acknowledge(NACK, pgn, source)
 
     # -- sending ------------------------------------------------------------------------------
+
+    def pop_asked(self) -> list[int]:
+        """The owner's PGNs (``answers``) requested since the last call, for it to send now."""
+        asked, self._asked = self._asked, []
+        return asked
 
     def frames_due(self, t: float, faults=()) -> list[can.Message]:
         """What the node sends at ``t``; ``faults`` are the active (kind, parameters) pairs the
@@ -315,7 +329,13 @@ class J1939Node:
                                         is_extended_id=True, data=data, check=False))
 
 
-def node_for(codec, t: float = 0.0) -> J1939Node | None:
-    """The J1939 node of a codec's side when the mapping gives that DBC node a NAME, else None."""
+def node_for(codec, t: float = 0.0, answers: bool = False) -> J1939Node | None:
+    """The J1939 node of a codec's side when the mapping gives that DBC node a NAME, else None.
+
+    With ``answers`` the owner answers requests for the broadcast (PDU2) PGNs its codec sends:
+    the node hands them over (``pop_asked``) instead of NACKing them."""
     config = codec.matrix.j1939.get(codec.sender)
-    return J1939Node(config, t) if config is not None else None
+    if config is None:
+        return None
+    own = frozenset(codec.by_pgn) if answers else frozenset()
+    return J1939Node(config, t, own)

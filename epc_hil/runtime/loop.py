@@ -135,6 +135,8 @@ class PeriodLoop:
             self.codec.start(t_bus)
         self._sending = sending
         frames = self.codec.frames_due(t_bus, signals, self.status()) if sending else []
+        if j1939 is not None and j1939.answers and (asked := j1939.pop_asked()):
+            frames += self.codec.frames_asked(asked, t_bus, signals, self.status(), frames)
         for component in components:
             frames += component.frames_due(t_bus)
         if self.scenario is not None:
