@@ -220,6 +220,56 @@ def test_the_characteristic_says_where_a_piston_with_closed_valves_comes_to_rest
     assert degressive.rest(3 * MM, p_max + more + 100.0) == pytest.approx(12 * MM, abs=0.05 * MM)
 
 
+def _rest_by_arrays(c, x, p_ch):
+    """Where the piston comes to rest, by whole-table array expressions (numpy's arithmetic)."""
+    F = float(np.interp(x, c.x, c.F_net))
+    p_in, p_out = c.p_amb + F / (c.A * (1 + c.mu)), c.p_amb + F / (c.A * (1 - c.mu))
+    if p_in <= p_ch <= p_out:
+        return x
+    force = ((p_ch * (c.V_d + c.A * x) ** c.kappa) * (c.V_d + c.A * c.x) ** -c.kappa - c.p_amb) * c.A
+    if p_ch > p_out:
+        f, step = force * (1 - c.mu) - c.F_net, 1
+        k = np.flatnonzero((c.x > x) & (f <= 0))[:1]
+    else:
+        f, step = c.F_net - force * (1 + c.mu), -1
+        k = np.flatnonzero((c.x < x) & (f <= 0))[-1:]
+    if not k.size:
+        return float(c.x[-1] if step > 0 else c.x[0])
+    k = k[0]
+    j = k - step
+    if not 0 <= j < len(f) or f[j] <= 0:
+        return float(c.x[k])
+    return float(c.x[j] + (c.x[k] - c.x[j]) * f[j] / (f[j] - f[k]))
+
+
+def _to_go_by_arrays(c, x, p_ch, x_set):
+    lo, hi = sorted((x, x_set))
+    path = (c.x >= lo) & (c.x <= hi)
+    mu = c.mu if x_set > x else -c.mu
+    edge = c.p_amb + c.F_net / (c.A * (1 - mu))
+    at_x = edge[path] / (c.V_d + c.A * c.x[path]) ** -c.kappa * (c.V_d + c.A * x) ** -c.kappa
+    if not at_x.size:
+        return 0.0
+    return max(0.0, at_x.max() - p_ch) if x_set > x else min(0.0, at_x.min() - p_ch)
+
+
+def test_the_compiled_walks_along_the_table_agree_to_the_bit_with_array_expressions(springs):
+    # The controller's outputs are pinned (tests/test_closed_loop_digest.py): the compiled walks
+    # must round as numpy's array expressions do, at and between the table's points, beyond
+    # its ends, at the band's edges and off them.
+    rng = np.random.default_rng(7)
+    for c in springs:
+        xs = np.concatenate([c.x, c.x + 1e-9, rng.uniform(-1 * MM, c.x[-1] + 1 * MM, 400)])
+        for x in map(float, xs):
+            F = float(np.interp(x, c.x, c.F_net))
+            p_in, p_out = c.p_amb + F / (c.A * (1 + c.mu)), c.p_amb + F / (c.A * (1 - c.mu))
+            assert c.band(x) == (p_in, p_out)
+            for p_ch in (p_in, p_out, p_in - 1.0, p_out + 1.0, *rng.uniform(p_in - 2e5, p_out + 2e5, 3)):
+                assert c.rest(x, p_ch) == _rest_by_arrays(c, x, p_ch)
+                x_set = float(rng.uniform(-1 * MM, c.x[-1] + 1 * MM))
+                assert c.to_go(x, p_ch, x_set) == _to_go_by_arrays(c, x, p_ch, x_set)
+
+
 def test_the_pressure_to_go_for_a_reversal_is_the_friction_band(springs):
     degressive, _ = springs
     p_in, p_out = degressive.band(15 * MM)

@@ -120,13 +120,16 @@ def lost(spec: RunSpec, why: str) -> RunResult:
 
 
 def warm() -> None:
-    """Compile (or load from numba's cache) the plant's code once, before fanning out, so
-    that the workers load the cache instead of each compiling it; and import what a run
-    imports on first use, so that forked workers start with it."""
+    """Compile (or load from numba's cache) the plant's and the reference ECU's code once,
+    before fanning out, so that the workers load the cache instead of each compiling it; and
+    import what a run imports on first use, so that forked workers start with it."""
     import epc_hil.ecu.node  # noqa: F401 (the reference ECU of closed-loop runs)
     import epc_hil.emulator  # noqa: F401
+    from epc_hil.ecu.characteristic import Characteristic
 
-    stepper = make_stepper("realtime", setup().params, initial_state("engaged"))
+    params = setup().params
+    Characteristic.of(params)  # its compiled predictions load as it is built
+    stepper = make_stepper("realtime", params, initial_state("engaged"))
     stepper.advance(np.zeros(N_INPUTS), D_NOMINAL.copy(), 1e-3)
     stepper.signals(np.zeros(N_INPUTS), D_NOMINAL.copy())
 

@@ -15,12 +15,17 @@ friction holds the piston (``p_in(x) <= p_ch <= p_out(x)``, Table 6). With the v
 closed the chamber's gas follows the adiabat ``p V^kappa = const`` (Table 7's chamber is
 effectively adiabatic), so the piston moves from ``x`` until the first position where that
 pressure falls back into the rest band.
+
+The controller asks where the piston comes to rest at every command period: the walks along
+the table are compiled (numba), with the arithmetic of the array expressions they replace,
+term for term and in the same order, so that the predictions stay the same to the bit.
 """
 
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from epc_hil.jit import jit
 from epc_hil.plant import params as P
 from epc_hil.plant.state import D_NOMINAL, P_AMB
 
@@ -56,30 +61,28 @@ class Characteristic:
         object.__setattr__(self, "_per_c", (self.V_d + self.A * self.x) ** -self.kappa)
         object.__setattr__(self, "_p_in", self.p_amb + self.F_net / (self.A * (1 + self.mu)))
         object.__setattr__(self, "_p_out", self.p_amb + self.F_net / (self.A * (1 - self.mu)))
+        # Load the compiled code now (milliseconds; seconds when it compiles), not at a
+        # real-time run's first prediction.
+        self.rest(float(self.x[0]), self.p_amb)
+        self.to_go(float(self.x[0]), self.p_amb, float(self.x[-1]))
 
     def to_go(self, x: float, p_ch: float, x_set: float) -> float:
         """How much the chamber pressure must still rise (> 0, to move out) or fall (< 0, to move
         in) before a piston at rest at ``x`` passes every point up to ``x_set`` with the valves
         closed; 0 if it already does."""
-        lo, hi = sorted((x, x_set))
-        path = (self.x >= lo) & (self.x <= hi)
         edge = self._p_out if x_set > x else self._p_in
-        # The pressure at x whose adiabat meets each point's band edge there.
-        at_x = edge[path] / self._per_c[path] * (self.V_d + self.A * x) ** -self.kappa
-        if not at_x.size:
-            return 0.0
-        return max(0.0, at_x.max() - p_ch) if x_set > x else min(0.0, at_x.min() - p_ch)
+        return _to_go(x, p_ch, x_set, (self.V_d + self.A * x) ** -self.kappa, self.x, edge, self._per_c)
 
     def band(self, x: float) -> tuple[float, float]:
         """(p_in, p_out): below p_in the piston at rest at ``x`` starts in, above p_out out."""
-        F = float(np.interp(x, self.x, self.F_net))
+        F = _interp(x, self.x, self.F_net)
         return self.p_amb + F / (self.A * (1 + self.mu)), self.p_amb + F / (self.A * (1 - self.mu))
 
     def holding(self, x: float, p_ch: float) -> "Characteristic":
         """The calibration with the least friction coefficient, at least ``mu``, that holds a
         piston at rest at ``x`` with ``p_ch`` in the chamber: the piston seen standing there is
         the measurement that the nominal one is too low."""
-        F = float(np.interp(x, self.x, self.F_net))
+        F = _interp(x, self.x, self.F_net)
         gauge_force = (p_ch - self.p_amb) * self.A
         if gauge_force <= 0:
             return self
@@ -89,22 +92,76 @@ class Characteristic:
     def rest(self, x: float, p_ch: float) -> float:
         """Where a piston at ``x`` with ``p_ch`` in the chamber comes to rest with every valve
         closed (quasi-static: friction and the springs, not its inertia, stop it)."""
-        p_in, p_out = self.band(x)
-        if p_in <= p_ch <= p_out:
-            return x
-        gauge = (p_ch * (self.V_d + self.A * x) ** self.kappa) * self._per_c - self.p_amb
-        force = gauge * self.A
-        if p_ch > p_out:  # moving out: on until friction and the load hold the gas's force
-            beyond = force * (1 - self.mu) - self.F_net  # > 0 where it still moves out
-            ahead = np.flatnonzero((self.x > x) & (beyond <= 0))
-            return self._crossing(ahead[0], beyond) if ahead.size else float(self.x[-1])
-        behind = self.F_net - force * (1 + self.mu)  # > 0 where it still moves in
-        back = np.flatnonzero((self.x < x) & (behind <= 0))
-        return self._crossing(back[-1], behind, -1) if back.size else float(self.x[0])
+        gas = p_ch * (self.V_d + self.A * x) ** self.kappa  # the adiabat's p V^kappa
+        return _rest(x, p_ch, gas, self.x, self.F_net, self._per_c, self.A, self.mu, self.p_amb)
 
-    def _crossing(self, k: int, f: np.ndarray, step: int = 1) -> float:
-        """Where ``f`` (> 0 at the table point before ``k`` in the motion) reaches 0, between the two."""
-        j = k - step
-        if not 0 <= j < len(f) or f[j] <= 0:
-            return float(self.x[k])
-        return float(self.x[j] + (self.x[k] - self.x[j]) * f[j] / (f[j] - f[k]))
+
+@jit
+def _interp(x, xp, fp):
+    """``np.interp(x, xp, fp)`` for one ``x`` (``xp`` increasing, ``fp`` finite), by its arithmetic."""
+    n = len(xp)
+    if np.isnan(x):
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    return slope * (x - xp[j]) + fp[j]
+
+
+@jit
+def _rest(x, p_ch, gas, xs, F_net, per_c, A, mu, p_amb):
+    """``Characteristic.rest`` along the table; ``gas`` is the adiabat's p V^kappa."""
+    F = _interp(x, xs, F_net)
+    p_in, p_out = p_amb + F / (A * (1 + mu)), p_amb + F / (A * (1 - mu))
+    if p_in <= p_ch <= p_out:
+        return x
+    n = len(xs)
+    if p_ch > p_out:  # moving out: on until friction and the load hold the gas's force
+        for k in range(np.searchsorted(xs, x, side="right"), n):  # the points beyond x
+            beyond = (gas * per_c[k] - p_amb) * A * (1 - mu) - F_net[k]  # > 0 where it still moves out
+            if beyond <= 0:
+                if k == 0:
+                    return xs[k]
+                before = (gas * per_c[k - 1] - p_amb) * A * (1 - mu) - F_net[k - 1]
+                return _crossing(xs[k - 1], xs[k], before, beyond)
+        return xs[n - 1]
+    for k in range(np.searchsorted(xs, x, side="left") - 1, -1, -1):  # the points short of x
+        behind = F_net[k] - (gas * per_c[k] - p_amb) * A * (1 + mu)  # > 0 where it still moves in
+        if behind <= 0:
+            if k == n - 1:
+                return xs[k]
+            before = F_net[k + 1] - (gas * per_c[k + 1] - p_amb) * A * (1 + mu)
+            return _crossing(xs[k + 1], xs[k], before, behind)
+    return xs[0]
+
+
+@jit
+def _crossing(x_before, x_at, f_before, f_at):
+    """Where ``f`` (``f_at`` <= 0 at ``x_at``) reaches 0 coming from the table point before it
+    in the motion, or ``x_at`` if it was not > 0 there."""
+    if f_before <= 0:
+        return x_at
+    return x_before + (x_at - x_before) * f_before / (f_before - f_at)
+
+
+@jit
+def _to_go(x, p_ch, x_set, per_c_x, xs, edge, per_c):
+    """``Characteristic.to_go`` along the table; ``per_c_x`` is the pressure per unit of
+    p V^kappa at ``x``, ``edge`` the band's edge of the direction."""
+    lo, hi = min(x, x_set), max(x, x_set)
+    out = x_set > x
+    found, best = False, 0.0
+    for k in range(len(xs)):
+        if lo <= xs[k] <= hi:
+            # The pressure at x whose adiabat meets the point's band edge there.
+            at_x = edge[k] / per_c[k] * per_c_x
+            if not found or (at_x > best if out else at_x < best):
+                found, best = True, at_x
+    if not found:
+        return 0.0
+    return max(0.0, best - p_ch) if out else min(0.0, best - p_ch)
