@@ -2,13 +2,14 @@
 executor and worker count, a Dask LocalCluster included; the single run a summary names
 repeats from the command line."""
 
+import dataclasses
 import json
 import os
 
 import pytest
 
 from epc_hil.campaigns import execute, report
-from epc_hil.campaigns.format import parse_campaign
+from epc_hil.campaigns.format import load_campaign, parse_campaign
 from epc_hil.cli import main
 from epc_hil.paths import SCENARIOS_DIR
 
@@ -318,3 +319,11 @@ def test_dask_workers_get_the_users_parameters_and_matrix_as_objects_not_paths(u
         assert [r.verdicts for r in on_dask(campaign, local_cluster)] == expected
     finally:
         local_cluster.install(execute.Setup(load_params(), load()))
+
+
+def test_the_example_sensor_drift_passes_at_every_point_of_its_campaign():
+    c = load_campaign(SCENARIOS_DIR / "campaigns" / "faults-over-supply.toml")
+    runs = [r for r in c.runs if r.scenario == "position-sensor-drift"]
+    results, _ = run(dataclasses.replace(c, runs=tuple(runs)))
+    assert len(results) == 10
+    assert [(r.run_id, r.status) for r in results if not r.passed] == []
