@@ -20,8 +20,16 @@ produced no number) has a NaN margin and does not hold; the expectations fail on
 A condition is at most ``MAX_LENGTH`` characters and nests at most ``MAX_DEPTH`` deep (``not``,
 parentheses, ``abs``, unary minus): parsing and evaluating it costs time linear in its length
 and a bounded stack, so a file that passes ``epc-hil scenarios check`` cannot fail mid-run.
+
+The parse is compiled to one Python function of the sample (per result wanted), straight-line
+code of temporaries, since a period evaluates every waiting condition and a tree of small
+calls cost several times the arithmetic. The generated code holds only the grammar's
+operators and names the parser made up; the numbers and the variables' readers are bound to
+those names, so nothing of the condition's text is ever run.
 """
 
+import functools
+import math
 import re
 from dataclasses import dataclass
 from typing import Callable
@@ -35,13 +43,13 @@ _TOKEN = re.compile(
     r"\s*(?:(?P<num>\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
     r"|(?P<name>[A-Za-z_][A-Za-z0-9_.]*)|(?P<op><=|>=|==|!=|[<>()+\-*/])|(?P<bad>\S))"
 )
-_COMPARE = {
-    "<": lambda a, b: b - a,
-    "<=": lambda a, b: b - a,
-    ">": lambda a, b: a - b,
-    ">=": lambda a, b: a - b,
-    "==": lambda a, b: -abs(a - b),
-    "!=": lambda a, b: abs(a - b),
+_COMPARE = {  # the margin of a comparison: how far it is from flipping
+    "<": "{b} - {a}",
+    "<=": "{b} - {a}",
+    ">": "{a} - {b}",
+    ">=": "{a} - {b}",
+    "==": "-abs({a} - {b})",
+    "!=": "abs({a} - {b})",
 }
 _STRICT = {"<", ">", "!="}  # a zero margin is false for these, true for the others
 _KEYWORDS = {"and", "or", "not", "abs"}
@@ -56,17 +64,14 @@ class ConditionError(ConfigError):
 @dataclass(frozen=True)
 class Condition:
     """A compiled condition: ``holds(sample)``, ``evaluate(sample)`` (whether it holds, and
-    its margin) and the names it reads."""
+    its margin), ``reading(sample)`` (both, and the values of ``names`` in that order) and the
+    names it reads. Each is one generated function of the sample."""
 
     text: str
     names: tuple[str, ...]
-    _eval: Callable[[object], tuple[bool, float]]
-
-    def holds(self, sample) -> bool:
-        return self._eval(sample)[0]
-
-    def evaluate(self, sample) -> tuple[bool, float]:
-        return self._eval(sample)
+    holds: Callable[[object], bool]
+    evaluate: Callable[[object], tuple[bool, float]]
+    reading: Callable[[object], tuple[bool, float, tuple[float, ...]]]
 
 
 def _tokens(text: str) -> list[str]:
@@ -95,10 +100,29 @@ def _groups(toks: list[str]) -> tuple[dict[int, int], set[int]]:
 
 
 class _Parser:
+    """Parses the tokens and writes the condition as straight-line Python, one statement per
+    node in evaluation order (every operand of ``and`` and ``or`` is evaluated, as the margin
+    needs): terms as temporaries ``v<n>``, conditions as ``h<n>`` (holds) and ``m<n>``
+    (margin). Each variable is read once, by its reader bound to a name ``r<n>``; numbers are
+    bound to names ``c<n>``: no text of the condition reaches the generated code."""
+
     def __init__(self, text: str, resolve: Callable[[str], Value]):
         self.toks, self.i, self.resolve, self.names = _tokens(text), 0, resolve, []
         self.depth = 0
         self.close, self.logical = _groups(self.toks)
+        self.lines: list[str] = []
+        self.bound: dict[str, object] = {"_divide": _divide, "nan": math.nan}
+        self.read: dict[str, str] = {}  # variable -> the temporary holding its value
+        self._n = 0
+
+    def _new(self, prefix: str) -> str:
+        self._n += 1
+        return f"{prefix}{self._n}"
+
+    def _let(self, code: str) -> str:
+        name = self._new("v")
+        self.lines.append(f"{name} = {code}")
+        return name
 
     def deeper(self):
         self.depth += 1
@@ -117,42 +141,42 @@ class _Parser:
         self.i += 1
         return tok
 
-    def parse(self):
+    def parse(self) -> tuple[str, str]:
         node = self.expr()
         if self.peek() is not None:
             raise ConditionError(f"unexpected {self.peek()!r} after a complete condition")
         return node
 
     def expr(self):
-        return self._chain("or", self.conjunction, _either)
+        return self._chain("or", self.conjunction, "or", "max")
 
     def conjunction(self):
-        return self._chain("and", self.negation, _both)
+        return self._chain("and", self.negation, "and", "min")
 
-    def _chain(self, keyword, operand, combine):
-        """``operand (keyword operand)*``, evaluated in a loop: a long chain is no deep stack."""
-        nodes = [operand()]
+    def _chain(self, keyword, operand, join, pick):
+        """``operand (keyword operand)*``, folded left to right: every operand is evaluated, and
+        an undefined (NaN) margin on either side makes the result undefined and false."""
+        h, m = operand()
         while self.peek() == keyword:
             self.take()
-            nodes.append(operand())
-        if len(nodes) == 1:
-            return nodes[0]
-
-        def chain(s):
-            result = nodes[0](s)
-            for node in nodes[1:]:
-                result = combine(result, node(s))
-            return result
-
-        return chain
+            h2, m2 = operand()
+            h3, m3 = self._new("h"), self._new("m")
+            self.lines += [f"if {m} != {m} or {m2} != {m2}:",
+                           f"    {h3}, {m3} = False, nan",
+                           "else:",
+                           f"    {h3}, {m3} = {h} {join} {h2}, {pick}({m}, {m2})"]
+            h, m = h3, m3
+        return h, m
 
     def negation(self):
         if self.peek() == "not":
             self.take()
             self.deeper()
-            inner = self.negation()
+            h, m = self.negation()
             self.depth -= 1
-            return lambda s: _negate(inner(s))
+            h2, m2 = self._new("h"), self._new("m")
+            self.lines += [f"{h2} = (not {h}) and {m} == {m}", f"{m2} = -{m}"]
+            return h2, m2
         if self.peek() == "(" and self._parenthesised_condition():
             self.take("(")
             self.deeper()
@@ -183,13 +207,11 @@ class _Parser:
         right = self.sum()
         if self.peek() in _COMPARE:
             raise ConditionError("chained comparisons are not supported: join them with 'and'")
-        margin, strict = _COMPARE[op], op in _STRICT
-
-        def compare(s):
-            m = margin(left(s), right(s))  # NaN if an operand is: then neither > nor >= holds
-            return (m > 0.0 if strict else m >= 0.0), m
-
-        return compare
+        h, m = self._new("h"), self._new("m")
+        # A NaN operand gives a NaN margin: then neither > nor >= holds.
+        self.lines += [f"{m} = {_COMPARE[op].format(a=left, b=right)}",
+                       f"{h} = {m} {'>' if op in _STRICT else '>='} 0.0"]
+        return h, m
 
     def sum(self):
         return self._terms(("+", "-"), self.product)
@@ -198,20 +220,14 @@ class _Parser:
         return self._terms(("*", "/"), self.factor)
 
     def _terms(self, ops, operand):
-        """``operand (op operand)*`` left to right, evaluated in a loop."""
-        first, rest = operand(), []
+        """``operand (op operand)*`` left to right."""
+        value = operand()
         while self.peek() in ops:
-            rest.append((_ARITHMETIC[self.take()], operand()))
-        if not rest:
-            return first
-
-        def terms(s):
-            value = first(s)
-            for op, node in rest:
-                value = op(value, node(s))
-            return value
-
-        return terms
+            op = self.take()
+            right = operand()
+            # A condition must never stop a run: x / 0 reads as an infinite value of the right sign.
+            value = self._let(f"_divide({value}, {right})" if op == "/" else f"{value} {op} {right}")
+        return value
 
     def factor(self):
         tok = self.take()
@@ -224,8 +240,7 @@ class _Parser:
 
     def _compound(self, tok):
         if tok == "-":
-            inner = self.factor()
-            return lambda s: -inner(s)
+            return self._let(f"-{self.factor()}")
         if tok == "(":
             node = self.sum()
             self.take(")")
@@ -233,41 +248,41 @@ class _Parser:
         self.take("(")
         node = self.sum()
         self.take(")")
-        return lambda s: abs(node(s))
+        return self._let(f"abs({node})")
 
     def _atom(self, tok):
         if tok[0].isdigit() or tok[0] == ".":
-            value = float(tok)
-            return lambda s: value
+            name = self._new("c")
+            self.bound[name] = float(tok)
+            return name
         if tok in _KEYWORDS or not (tok[0].isalpha() or tok[0] == "_"):
             raise ConditionError(f"expected a number or a variable, found {tok!r}")
-        if tok not in self.names:
+        if tok not in self.read:
+            reader = self._new("r")
+            self.bound[reader] = self.resolve(tok)
             self.names.append(tok)
-        return self.resolve(tok)
+            self.read[tok] = self._let(f"{reader}(s)")
+        return self.read[tok]
+
+    def functions(self, h: str, m: str) -> dict:
+        """The parsed condition as the functions ``holds``, ``evaluate`` and ``reading``."""
+        body = "".join(f"    {line}\n" for line in self.lines)
+        values = "".join(f"{self.read[n]}, " for n in self.names)
+        source = "".join(f"def {name}(s):\n{body}    return {returns}\n" for name, returns in
+                         (("holds", h), ("evaluate", f"{h}, {m}"), ("reading", f"{h}, {m}, ({values})")))
+        scope = dict(self.bound)
+        exec(_code(source), scope)
+        return {name: scope[name] for name in ("holds", "evaluate", "reading")}
 
 
-def _both(a, b):
-    if a[1] != a[1] or b[1] != b[1]:
-        return False, float("nan")  # undefined stays undefined, whichever side it is on
-    return a[0] and b[0], min(a[1], b[1])
-
-
-def _either(a, b):
-    if a[1] != a[1] or b[1] != b[1]:
-        return False, float("nan")
-    return a[0] or b[0], max(a[1], b[1])
-
-
-def _negate(a):
-    return (not a[0]) and a[1] == a[1], -a[1]
+@functools.lru_cache(maxsize=128)
+def _code(source: str):
+    """Compiled once per shape of condition: the runs of a campaign compile the same ones."""
+    return compile(source, "<condition>", "exec")
 
 
 def _divide(a, b):
-    # A condition must never stop a run: x / 0 reads as an infinite value of the right sign.
-    return a / b if b != 0.0 else (float("inf") if a >= 0.0 else float("-inf"))
-
-
-_ARITHMETIC = {"+": lambda a, b: a + b, "-": lambda a, b: a - b, "*": lambda a, b: a * b, "/": _divide}
+    return a / b if b != 0.0 else (math.inf if a >= 0.0 else -math.inf)
 
 
 def compile_condition(text: str, resolve: Callable[[str], Value]) -> Condition:
@@ -284,5 +299,5 @@ def compile_condition(text: str, resolve: Callable[[str], Value]) -> Condition:
             raise ConditionError(f"undefined variable {name!r}") from None
 
     parser = _Parser(text, checked)
-    root = parser.parse()
-    return Condition(text, tuple(parser.names), root)
+    h, m = parser.parse()
+    return Condition(text, tuple(parser.names), **parser.functions(h, m))

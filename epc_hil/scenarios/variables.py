@@ -9,6 +9,7 @@
   its number of DTCs (runs through the period loop only: offline runs send no DM1).
 """
 
+import operator
 import re
 from dataclasses import dataclass
 
@@ -63,4 +64,6 @@ def resolve(name: str):
     vector, i = VARIABLES[name]
     if vector == "t":
         return lambda s: s.t
-    return lambda s: float(getattr(s, vector)[i])
+    array = operator.attrgetter(vector)
+    # item() makes no numpy scalar on the way: half the time of float(array[i]), the same value
+    return lambda s: float(array(s).item(i))

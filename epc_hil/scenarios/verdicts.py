@@ -4,7 +4,7 @@ values that decided it. No trace is kept: a run of any length costs the same mem
 from dataclasses import dataclass, field
 
 from epc_hil.scenarios.format import Expectation
-from epc_hil.scenarios.variables import Sample, resolve
+from epc_hil.scenarios.variables import Sample
 
 _EPS = 1e-9  # s: sample times are sums of periods
 _UNSEEN = object()
@@ -40,22 +40,17 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
 
     def __init__(self, exp: Expectation, end: float):
         self.exp, self.end = exp, end
-        self.readers = tuple(resolve(n) for n in exp.condition.names)
         self.verdict: Verdict | None = None  # set once decided
         # The window of the anchor last seen, kept while the anchor stays: (opens, the first and
         # the last sample time inside it), or None while the anchor event has not fired.
         self._anchor: object = _UNSEEN
         self._bounds: tuple[float, float, float] | None = None
         self.samples = 0
-        self.closest: tuple[float, float, dict] | None = None  # (margin, t, values)
-        self.became_true: tuple[float, dict] | None = None
-        self.last: tuple[float, dict] | None = None
+        # (margin, t, values) and (t, values): the values of condition.names, in that order
+        self.closest: tuple[float, float, tuple] | None = None
+        self.became_true: tuple[float, tuple] | None = None
+        self.last: tuple[float, tuple] | None = None
         self.overdue: float | None = None  # the deadline an eventually missed
-
-    def _values(self, sample: Sample) -> tuple[float, ...]:
-        """The condition's variables (in ``condition.names`` order): kept as they are, made a
-        dict only for the verdict, since most samples kept are replaced by later ones."""
-        return tuple([read(sample) for read in self.readers])
 
     def _decide(self, passed: bool, t, values, detail: str, margin: float | None = None):
         e = self.exp
@@ -97,11 +92,13 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
 
     def _judge(self, sample: Sample, t: float, opens: float) -> None:
         """An undecided expectation's sample inside its window."""
-        holds, margin = self.exp.condition.evaluate(sample)
+        # The values of the condition's variables (in ``condition.names`` order) come along:
+        # kept as they are, made a dict only for the verdict, since most are replaced by later ones.
+        holds, margin, values = self.exp.condition.reading(sample)
         self.samples += 1
         if margin != margin:
             # A NaN reading decides nothing in the ECU's favour: the expectation fails on it.
-            self._decide(False, t, self._values(sample), f"undefined (a NaN value) at {t:.4f} s")
+            self._decide(False, t, values, f"undefined (a NaN value) at {t:.4f} s")
             return
         kind = self.exp.kind
         if kind in ("always", "never"):
@@ -109,28 +106,28 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
             margin = -margin if kind == "never" else margin
             if violated:
                 verb = "true" if kind == "never" else "false"
-                self._decide(False, t, self._values(sample), f"{verb} at {t:.4f} s", margin)
+                self._decide(False, t, values, f"{verb} at {t:.4f} s", margin)
                 return
             if self.closest is None or margin < self.closest[0]:
-                self.closest = (margin, t, self._values(sample))
+                self.closest = (margin, t, values)
             return
         if self.became_true is None:
             if holds and t <= opens + self.exp.within + _EPS:
-                self.became_true = (t, self._values(sample))
+                self.became_true = (t, values)
                 if not self.exp.hold:
                     self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after "
                                  f"{self._origin(opens)}", opens + self.exp.within - t)
             elif t > opens + self.exp.within + _EPS:
                 self.overdue = opens + self.exp.within
-                self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else self._values(sample),
+                self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else values,
                              f"still false at the deadline, {self.exp.within:g} s after {self._origin(opens)}")
                 if holds:
                     self.verdict.margin, self.overdue = self.overdue - t, None
             else:
-                self.last = (t, self._values(sample))
+                self.last = (t, values)
         elif not holds:
             t1 = self.became_true[0]
-            self._decide(False, t, self._values(sample), f"true at {t1:.4f} s but false again at {t:.4f} s")
+            self._decide(False, t, values, f"true at {t1:.4f} s but false again at {t:.4f} s")
 
     def _origin(self, opens: float) -> str:
         if self.exp.after is None:
