@@ -88,7 +88,7 @@ class PositionController:
         self._set_prev: tuple[float, float] | None = None  # (t, x_set) of the previous call
         self.v_set = 0.0  # how fast the set-point moves
         self._still_since: float | None = None  # a valve is open but the piston does not move
-        self._opened_at = np.full(len(VALVES), np.nan)  # when each open valve was opened
+        self._opened_at: list[float | None] = [None] * len(VALVES)  # when each open valve was opened
 
     def observe(self, t: float, x_pst: float) -> None:
         """Take a fresh position sample: it updates the velocity estimate."""
@@ -192,18 +192,22 @@ class PositionController:
     def duties(self, t: float, open_: np.ndarray, U_sup: float = U_NOMINAL) -> np.ndarray:
         """Peak-and-hold duties for the valves in ``open_``; closed valves get 0."""
         p = self.params
-        newly = open_ & np.isnan(self._opened_at)
-        self._opened_at[newly] = t
-        self._opened_at[~open_] = np.nan
-        if open_.any():
-            self._last_open = t
         md_hold = min(p.md_peak, p.md_hold * U_NOMINAL / max(U_sup, 1.0))
-        in_peak = (t - self._opened_at) < p.t_peak
-        return np.where(open_, np.where(in_peak, p.md_peak, md_hold), 0.0)
+        md = [0.0] * len(VALVES)
+        # Four valves: a loop over Python scalars costs less than the array expressions would.
+        for k, is_open in enumerate(open_.tolist()):
+            if not is_open:
+                self._opened_at[k] = None
+                continue
+            if self._opened_at[k] is None:
+                self._opened_at[k] = t
+            md[k] = p.md_peak if t - self._opened_at[k] < p.t_peak else md_hold
+            self._last_open = t
+        return np.array(md)
 
     def release(self) -> np.ndarray:
         """Close every valve and forget the motion state; returns the all-zero duties."""
-        self._opened_at[:] = np.nan
+        self._opened_at = [None] * len(VALVES)
         self._moving = False
         self._big = 0
         self._set_prev, self.v_set = None, 0.0

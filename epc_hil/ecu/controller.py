@@ -19,6 +19,7 @@ from epc_hil.plant.state import D_NOMINAL, U_SUP
 
 VENT = np.zeros(4, dtype=bool)
 VENT[[SE, BE]] = True
+U_SUP_NOMINAL = float(D_NOMINAL[U_SUP])  # V: the supply assumed before its frame comes
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,7 @@ class ClutchEcu:
         return self.tracker.duties(t, open_, self._U_sup())
 
     def _U_sup(self) -> float:
-        return self.seen.get("U_sup", D_NOMINAL[U_SUP])
+        return self.seen.get("U_sup", U_SUP_NOMINAL)
 
     def _advance_program(self, t: float) -> None:
         if self._shift is not None or self._next == len(self.program):
