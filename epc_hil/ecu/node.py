@@ -32,9 +32,11 @@ class EcuNode:
         m = self.codec.matrix
         # Failed frames are named by message: by J1939 PGN, whatever address sent them.
         self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
-        # The plant signals each message carries, and those that arrived at ``_fresh_t``.
-        self._indices = {name: [k for k in slots if isinstance(k, int)] for name, slots in self.codec.slots.items()}
-        self._fresh_t, self._fresh = None, set()
+        # The plant signals each message carries (index, name), and the values that arrived at
+        # ``_fresh_t``.
+        self._carried = {name: [(k, SIGNAL_NAMES[k]) for k in slots if isinstance(k, int)]
+                         for name, slots in self.codec.slots.items()}
+        self._fresh_t, self._fresh = None, {}
         # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
         # address before it commands, and reads the actuator's DM1, found by the actuator's NAME.
         self.j1939 = node_for(self.codec) if network else None
@@ -58,14 +60,14 @@ class EcuNode:
             return
         receiver = self.codec.receiver
         if self.codec.receive(msg, t):
-            # The ECU hears every value that arrived at this instant (this frame's and those of
-            # the frames before it at the same t), in signal order.
+            # The ECU hears every value that arrived at this instant: this frame's and those of
+            # the frames before it at the same t (a plausibility check may compare them).
             if t != self._fresh_t:
-                self._fresh_t, self._fresh = t, set()
-            self._fresh.update(self._indices[receiver.last_message])
+                self._fresh_t, self._fresh = t, {}
             signals = self.codec.signals
-            values = {SIGNAL_NAMES[k]: float(signals[k]) for k in sorted(self._fresh)}
-            self.ecu.sensors(t, values, receiver.last_message)
+            for k, name in self._carried[receiver.last_message]:
+                self._fresh[name] = float(signals[k])
+            self.ecu.sensors(t, dict(self._fresh), receiver.last_message)
             return
         # Each frame ends in exactly one outcome, the receiver's last.
         if receiver.last_outcome in PROTECTION_ERRORS:
