@@ -63,6 +63,7 @@ class Characteristic:
         object.__setattr__(self, "_p_out", self.p_amb + self.F_net / (self.A * (1 - self.mu)))
         # Load the compiled code now (milliseconds; seconds when it compiles), not at a
         # real-time run's first prediction.
+        self.band(float(self.x[0]))
         self.rest(float(self.x[0]), self.p_amb)
         self.to_go(float(self.x[0]), self.p_amb, float(self.x[-1]))
 
