@@ -39,10 +39,17 @@ class PlantCodec(Node):
         own = m.addresses.get(self.sender)
         self.receiver = Receiver(m, m.inputs + m.control, own)
         self.transmitter = Transmitter(m, m.signals + m.status, seed)
-        self._input_slots = {name: [INPUT_NAMES.index(b.name) if b in m.inputs else -1 for b in box.bindings]
-                             for name, box in self.receiver.inboxes.items()}
+        # Per received message, worked out once: where each of its values goes (an index of
+        # the duties or -1), and where its control request and event id lie among them (or -1).
+        self._routes = {}
+        for name, box in self.receiver.inboxes.items():
+            names = [b.name for b in box.bindings]
+            slots = tuple(INPUT_NAMES.index(b.name) if b in m.inputs else -1 for b in box.bindings)
+            self._routes[name] = (slots if max(slots) >= 0 else None,
+                                  names.index("request") if "request" in names else -1,
+                                  names.index("event_id") if "event_id" in names else -1)
         self._command_boxes = tuple(box for box in self.receiver.inboxes.values()
-                                    if any(b in m.inputs for b in box.bindings))
+                                    if self._routes[box.message.name][0] is not None)
         # Per message: the signal indices it carries, or the status names (the loader made
         # sure a message carries one kind only).
         self._sources = {}
@@ -55,7 +62,10 @@ class PlantCodec(Node):
                        if box.message.pgn is not None and (box.message.pgn >> 8) & 0xFF >= 240}
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
         self._requests = m.choices.get("request", {})
-        self._u = np.zeros(N_INPUTS)
+        # The duties handed out by ``command``: a new vector for each command applied, never
+        # written after, so that both callers of a period may hold it without a copy.
+        self._u = self._off = np.zeros(N_INPUTS)
+        self._t_valid: float | None = None  # arrival of the oldest of the command messages' newest frames
         self._timed_out = True
         self.timeouts = 0
         self.requests: deque[ControlRequest] = deque(maxlen=_MAX_REQUESTS)
@@ -79,20 +89,26 @@ class PlantCodec(Node):
         if result is None:
             return
         box, values = result
-        request = None
-        for slot, b, value in zip(self._input_slots[box.message.name], box.bindings, values):
-            if slot >= 0:
-                self._u[slot] = value
-            elif b.name == "request":
-                request = self._requests.get(round(value), str(round(value)))
-        if request not in (None, "None"):
-            event = dict(zip((b.name for b in box.bindings), values)).get("event_id", 0)
-            if len(self.requests) == _MAX_REQUESTS:
-                self.requests_dropped += 1
-            self.requests.append(ControlRequest(request, round(event), t))
+        slots, k_request, k_event = self._routes[box.message.name]
+        if slots is not None:
+            u = self._u.copy()
+            for slot, value in zip(slots, values):
+                if slot >= 0:
+                    u[slot] = value
+            self._u = u
+            arrivals = [b.t_last for b in self._command_boxes]
+            self._t_valid = None if None in arrivals else min(arrivals)
+        if k_request >= 0:
+            request = self._requests.get(round(values[k_request]), str(round(values[k_request])))
+            if request != "None":
+                if len(self.requests) == _MAX_REQUESTS:
+                    self.requests_dropped += 1
+                self.requests.append(ControlRequest(request, round(values[k_event]) if k_event >= 0 else 0, t))
 
     def pop_requests(self) -> list[ControlRequest]:
         """The control requests received since the last call, oldest first."""
+        if not self.requests:  # as in almost every period
+            return []
         popped = list(self.requests)
         self.requests.clear()
         return popped
@@ -105,13 +121,12 @@ class PlantCodec(Node):
     def command(self, t: float) -> tuple[np.ndarray, bool]:
         """The newest valid duties (4, in [0, 1]) and False; zeros and True once the command
         timeout has run out, and before the first valid command. ``timeouts`` counts the events."""
-        arrivals = [box.t_last for box in self._command_boxes]
         # Every command message must be fresh: a half-updated command set is no command.
-        timed_out = None in arrivals or t - min(arrivals) > self.command_timeout
+        timed_out = self._t_valid is None or t - self._t_valid > self.command_timeout
         if timed_out and not self._timed_out:
             self.timeouts += 1
         self._timed_out = timed_out
-        return (np.zeros(N_INPUTS) if timed_out else self._u.copy()), timed_out
+        return (self._off if timed_out else self._u), timed_out
 
     def frames_due(self, t: float, signals: np.ndarray, status: dict | None = None) -> list[can.Message]:
         """The sensor and status frames due at time ``t``, sealed with counter and CRC.
@@ -188,7 +203,7 @@ class PlantCodec(Node):
 
         Frame counts, timeout events and the bus-fault settings are kept: they belong to the run.
         """
-        self._u[:] = 0.0
+        self._u, self._t_valid = self._off, None
         self._timed_out = True
         self.receiver.reset()
         self.transmitter.reset()
