@@ -35,6 +35,9 @@ _APPLIED = (COUNTER_OK, COUNTER_SOME_LOST)  # counter outcomes whose frame is ap
 
 # A frame is due when simulated time is within this of its slot (float drift of k * period).
 _SLOT_EPS = 1e-7  # s
+# ``due`` looks again this much (relative to the time, at least 1 ns) before a slot's start: far
+# more than the rounding of its arithmetic, far less than a period.
+_LOOK_MARGIN = 1e-9
 _NOISE_BATCH = 4096
 
 J1939_GLOBAL = 0xFF
@@ -172,6 +175,7 @@ class Outbox:
         self.settings = TxSettings()
         self.counter = -1  # the alive counter last sent; the first frame carries 0
         self.slot: int | None = None  # index of the cycle slot last served
+        self.next_at = -math.inf  # the slot cannot move on before this time (``Transmitter.due``)
 
 
 class Transmitter:
@@ -186,6 +190,10 @@ class Transmitter:
         self.origin = 0.0  # s: the schedule's time zero
         # Values clamped into their DBC range on the way out, by the plant variable they carry.
         self.clamped_by: dict[str, int] = {}
+        # Before this time no cyclic message's slot can move on (each box's ``next_at``), so
+        # ``due`` need not look (most periods send nothing); forgotten when the schedule moves.
+        self._quiet_until = -math.inf
+        self._t_due = -math.inf  # the time ``due`` last looked at: earlier times take the look too
         self.sent = 0
         self._rng = np.random.default_rng(seed)
         self._noise = self._rng.standard_normal(_NOISE_BATCH).tolist()
@@ -229,23 +237,36 @@ class Transmitter:
 
         Slots lie on a fixed grid (origin + phase + k * cycle), so late calls neither drift nor burst.
         """
+        if self._t_due <= t < self._quiet_until:
+            return []
+        forward = self._t_due <= t  # then only the slots whose next start has come can have moved on
         due = []
+        quiet_until = math.inf
         for box in self._cyclic:
-            slot = math.floor((t - self.origin - box.message.phase + _SLOT_EPS) / box.message.cycle_time)
-            if slot != box.slot and slot >= 0:
-                box.slot = slot
-                due.append(box)
+            if not forward or t >= box.next_at:
+                phase, cycle = box.message.phase, box.message.cycle_time
+                slot = math.floor((t - self.origin - phase + _SLOT_EPS) / cycle)
+                if slot != box.slot and slot >= 0:
+                    box.slot = slot
+                    due.append(box)
+                next_at = self.origin + phase + (max(slot, -1) + 1) * cycle - _SLOT_EPS  # the next slot's start
+                box.next_at = next_at - _LOOK_MARGIN * (1.0 + abs(next_at))
+            if box.next_at < quiet_until:
+                quiet_until = box.next_at
+        self._t_due, self._quiet_until = t, quiet_until
         return due
 
     def reset(self) -> None:
+        self._quiet_until = -math.inf
         for box in self.outboxes.values():
-            box.slot, box.counter = None, -1
+            box.slot, box.next_at, box.counter = None, -math.inf, -1
 
     def start(self, t: float) -> None:
         """Lay the schedule from ``t`` on: each message's next frame at t + its start delay."""
         self.origin = t
+        self._quiet_until = -math.inf
         for box in self.outboxes.values():
-            box.slot = None
+            box.slot, box.next_at = None, -math.inf
 
     def _gauss(self) -> float:
         if self._noise_at == _NOISE_BATCH:
