@@ -6,6 +6,7 @@ the small frozen objects below; any mismatch is a ConfigError naming file, messa
 """
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,11 +171,20 @@ def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = N
 
 def _read_dbc(path: Path):
     try:
-        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+        stat = path.stat()
+        return _parse_dbc(str(path.resolve()), (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such DBC file") from None
     except Exception as exc:  # cantools raises its own parse errors and plain ones alike
         raise ConfigError(f"{path}: not a usable DBC file: {exc}") from None
+
+
+@functools.lru_cache(maxsize=8)
+def _parse_dbc(path: str, version: tuple):
+    """The DBC as cantools parses it, once per file and ``version`` (its stat): a campaign, a
+    test session or a script builds many emulators from one file, and parsing it costs tens
+    of milliseconds, a tenth of a short closed-loop run. Only read from: ``Matrix`` copies out."""
+    return cantools.database.load_file(path, database_format="dbc", strict=True)
 
 
 class _Loader:
