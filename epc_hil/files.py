@@ -12,6 +12,8 @@ as it was (``check_outputs`` refuses an output that names an input or another ou
 """
 
 import os
+import pickle
+import stat
 import tempfile
 import tomllib
 from collections.abc import Iterable
@@ -50,7 +52,31 @@ def read_text(path, what: str) -> str:
 
 def read_toml(path, what: str) -> dict:
     """The TOML document of ``path``, checked as ``read_text`` does and nested at most
-    ``MAX_TOML_DEPTH`` deep."""
+    ``MAX_TOML_DEPTH`` deep.
+
+    A regular file is parsed again only when it changed: every emulator a campaign, a test
+    session or a script builds reads the same mapping, DTC table and parameters, and parsing
+    them costs milliseconds where a copy of the document costs a tenth of one. Each caller
+    gets a document of its own to change as it likes."""
+    try:
+        st = os.stat(path)
+        key = (os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    except (OSError, ValueError):
+        key = None  # read_text says what is wrong
+    if key is not None and stat.S_ISREG(st.st_mode):
+        if (kept := _TOML_KEPT.get(key)) is None:
+            kept = _TOML_KEPT[key] = pickle.dumps(_parse_toml(path, what))
+            while len(_TOML_KEPT) > _TOML_KEEP:
+                del _TOML_KEPT[next(iter(_TOML_KEPT))]  # the oldest
+        return pickle.loads(kept)
+    return _parse_toml(path, what)
+
+
+_TOML_KEEP = 32  # documents kept
+_TOML_KEPT: dict[tuple, bytes] = {}  # pickled, by path and stat
+
+
+def _parse_toml(path, what: str) -> dict:
     text = read_text(path, what)
     try:
         data = tomllib.loads(text)
