@@ -18,7 +18,9 @@ The receive side is AUTOSAR's check state machine (``Check``), per message.
 """
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 
 import e2e as autosar
 
@@ -116,25 +118,31 @@ class Standard(Protection):
 
     data_id: int | bytes  # P02: the list of 16, one data ID per counter value
     mode: int | None = None  # autosar-e2e's E2E_P01_DATAID_* or E2E_P11_DATAID_*
-    _calls: tuple = field(init=False, repr=False, compare=False)
+    _protect: Callable = field(init=False, repr=False, compare=False)
+    _check: Callable = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        # Only what differs from autosar-e2e's defaults (mode both, header at byte 0): a call
-        # without keywords costs less, and the check runs for every frame received.
+        # Only what differs from autosar-e2e's defaults (mode both, header at byte 0), bound
+        # once: the library parses keywords slowly (one costs twice the call without), and
+        # protect and check run for every frame.
         options = {"data_id_mode": self.mode} if self.mode else {}
         if self.layout.crc_byte:
             options["offset"] = self.layout.crc_byte
-        object.__setattr__(self, "_calls", (*_LIBRARY[self.profile], options))
+        protect, check = _LIBRARY[self.profile]
+        if options:
+            protect, check = partial(protect, **options), partial(check, **options)
+        object.__setattr__(self, "_protect", protect)
+        object.__setattr__(self, "_check", check)
 
     def seal(self, payload, counter):
-        self.write_counter(payload, counter)
-        protect, _, options = self._calls
-        protect(payload, self.data_id, increment_counter=False, **options)
+        # The counter goes in one behind, and the library's protect moves it on by one as it
+        # seals: increment_counter=False, a keyword, would cost more than the seal.
+        self.write_counter(payload, (counter - 1) % self.modulus)
+        self._protect(payload, self.data_id)
 
     def valid(self, payload):
-        _, check, options = self._calls
         # autosar-e2e takes writable buffers only; python-can's frames carry bytearrays.
-        return check(payload if isinstance(payload, bytearray) else bytearray(payload), self.data_id, **options)
+        return self._check(payload if isinstance(payload, bytearray) else bytearray(payload), self.data_id)
 
 
 @dataclass(frozen=True)
