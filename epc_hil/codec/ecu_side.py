@@ -55,13 +55,11 @@ class EcuCodec(Node):
 
     def frames_due(self, t: float, duties: np.ndarray) -> list[can.Message]:
         """The command frames due at ``t`` (their GenMsgCycleTime) for duties in ``INPUT_NAMES`` order."""
-        frames = (self._encode(box, duties, t) for box in self.transmitter.due(t))
-        return [f for f in frames if f is not None]
+        return self._encode_all(self.transmitter.due(t), duties, t)
 
     def command_frames(self, duties: np.ndarray, t: float = 0.0) -> list[can.Message]:
         """Every command frame now, whatever the schedule."""
-        frames = (self._encode(box, duties, t) for box in self.transmitter.outboxes.values())
-        return [f for f in frames if f is not None]
+        return self._encode_all(self.transmitter.outboxes.values(), duties, t)
 
     def control_frame(self, request: str, event_id: int = 0, t: float = 0.0) -> can.Message:
         """A test host's request to the emulator ("Run", "Pause", "Reset", "TriggerEvent")."""
@@ -73,5 +71,11 @@ class EcuCodec(Node):
         (box,) = self.host.outboxes.values()
         return self.host.encode(box, [values[b.name] for b in box.bindings], t)
 
-    def _encode(self, box, duties: np.ndarray, t: float) -> can.Message | None:
-        return self.transmitter.encode(box, [duties[k] for k in self._inputs[box.message.name]], t)
+    def _encode_all(self, boxes, duties: np.ndarray, t: float) -> list[can.Message]:
+        duties = np.asarray(duties, dtype=float).tolist()  # plain floats: arithmetic on numpy scalars costs more
+        frames = []
+        for box in boxes:
+            frame = self.transmitter.encode(box, [duties[k] for k in self._inputs[box.message.name]], t)
+            if frame is not None:
+                frames.append(frame)
+        return frames

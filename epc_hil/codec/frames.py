@@ -124,9 +124,10 @@ class Receiver:
             if signed and raw > mask >> 1:
                 raw -= mask + 1
             if raw < lo or raw > hi:
-                raw = min(max(raw, lo), hi)
+                raw = lo if raw < lo else hi
                 outcome = CLAMPED if outcome == OK else outcome  # frames lost say more than a clamp
-            values.append(min(max((raw - bias) / gain, si_lo), si_hi))
+            si = (raw - bias) / gain
+            values.append(si_lo if si < si_lo else si_hi if si > si_hi else si)  # min() and max() cost more
         box.t_last = t
         self._count(outcome)
         return box, values
@@ -306,8 +307,10 @@ class Transmitter:
             if settings.corrupt_crc:
                 payload[e2e.crc_byte] ^= 0xFF
         self.sent += 1
-        return can.Message(timestamp=t, arbitration_id=box.arbitration_id, is_extended_id=box.message.is_extended,
-                           data=payload, is_fd=length > 8, check=False)
+        # By position (timestamp, arbitration_id, is_extended_id, is_remote_frame, is_error_frame,
+        # channel, dlc, data, is_fd): python-can matches keywords in Python, at twice the cost.
+        return can.Message(t, box.arbitration_id, box.message.is_extended, False, False, None, length, payload,
+                           length > 8)
 
 
 def _unsendable(box: Outbox, values, t: float) -> EpcHilError:
