@@ -5,6 +5,7 @@ zero, as the real power stages switch off when their driver stops hearing the EC
 """
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -128,19 +129,21 @@ class PlantCodec(Node):
         self._timed_out = timed_out
         return (self._off if timed_out else self._u), timed_out
 
-    def frames_due(self, t: float, signals: np.ndarray, status: dict | None = None) -> list[can.Message]:
+    def frames_due(self, t: float, signals: np.ndarray, status: dict | Callable[[], dict] | None = None
+                   ) -> list[can.Message]:
         """The sensor and status frames due at time ``t``, sealed with counter and CRC.
 
         ``signals`` is in ``SIGNAL_NAMES`` order (after any sensor faults). ``status`` holds
         the runtime's entries of ``STATUS_NAMES`` (run_state as a number or a value-table
-        name); the codec fills sim_time, cmd_timed_out, cmd_timeouts and protection_errors.
+        name), or is a function giving them, called only in a period that sends a status
+        frame; the codec fills sim_time, cmd_timed_out, cmd_timeouts and protection_errors.
         """
         due = self.transmitter.due(t)
         if not due:
             return []
         return self._encode(due, t, signals, status)
 
-    def frames_asked(self, pgns, t: float, signals: np.ndarray, status: dict | None = None,
+    def frames_asked(self, pgns, t: float, signals: np.ndarray, status: dict | Callable[[], dict] | None = None,
                      sent=()) -> list[can.Message]:
         """The frames of the broadcast PGNs a J1939 request asked for (``by_pgn``), now, whatever
         their schedule, sealed like the cyclic ones; none of a message among ``sent``, this
@@ -150,14 +153,15 @@ class PlantCodec(Node):
                  if box.arbitration_id not in ids]
         return self._encode(boxes, t, signals, status) if boxes else []
 
-    def _encode(self, boxes, t: float, signals: np.ndarray, status: dict | None) -> list[can.Message]:
+    def _encode(self, boxes, t: float, signals: np.ndarray, status: dict | Callable[[], dict] | None
+                ) -> list[can.Message]:
         frames = []
         sensed = signals.tolist()  # plain floats: arithmetic on numpy scalars costs more
         merged = None
         for box in boxes:
             sources, carries_status = self._sources[box.message.name]
             if carries_status and merged is None:
-                merged = self._status(t, status or {})
+                merged = self._status(t, (status() if callable(status) else status) or {})
             values = [merged[s] for s in sources] if carries_status else [sensed[s] for s in sources]
             frame = self.transmitter.encode(box, values, t)
             if frame is not None:

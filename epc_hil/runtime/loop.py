@@ -134,9 +134,9 @@ class PeriodLoop:
         if sending and not self._sending:
             self.codec.start(t_bus)
         self._sending = sending
-        frames = self.codec.frames_due(t_bus, signals, self.status()) if sending else []
+        frames = self.codec.frames_due(t_bus, signals, self.status) if sending else []  # status: when one is due
         if j1939 is not None and j1939.answers and (asked := j1939.pop_asked()):
-            frames += self.codec.frames_asked(asked, t_bus, signals, self.status(), frames)
+            frames += self.codec.frames_asked(asked, t_bus, signals, self.status, frames)
         for component in components:
             frames += component.frames_due(t_bus)
         if self.scenario is not None:
