@@ -28,6 +28,10 @@ class EcuCodec(Node):
         # Where each received message's values go: an index of the signal vector, or a status name.
         self.slots = {name: [SIGNAL_NAMES.index(b.name) if b in m.signals else b.name for b in box.bindings]
                        for name, box in self.receiver.inboxes.items()}
+        # The same, split once: (value's position, signal index) and (value's position, status name).
+        self._routes = {name: (tuple((k, s) for k, s in enumerate(slots) if isinstance(s, int)),
+                               tuple((k, s) for k, s in enumerate(slots) if not isinstance(s, int)))
+                        for name, slots in self.slots.items()}
         self._inputs = {name: [INPUT_NAMES.index(b.name) for b in box.bindings]
                         for name, box in self.transmitter.outboxes.items()}
         self._run_states = m.choices.get("run_state", {})
@@ -39,14 +43,14 @@ class EcuCodec(Node):
         if result is None:
             return False
         box, values = result
-        for slot, value in zip(self.slots[box.message.name], values):
-            if isinstance(slot, int):
-                self.signals[slot] = value
-                self.signal_time[slot] = t
-            elif slot == "run_state":
-                self.status[slot] = self._run_states.get(round(value), str(round(value)))
-            else:
-                self.status[slot] = value
+        to_signals, to_status = self._routes[box.message.name]
+        signals, signal_time = self.signals, self.signal_time
+        for k, slot in to_signals:
+            signals[slot] = values[k]
+            signal_time[slot] = t
+        for k, name in to_status:
+            value = values[k]
+            self.status[name] = self._run_states.get(round(value), str(round(value))) if name == "run_state" else value
         return True
 
     def value(self, name: str) -> float:
