@@ -4,8 +4,10 @@ The server is a process of its own, fed by the loop's; the run behind it is a re
 requests here, so that each refusal can be seen to change nothing in the loop's process;
 tests/test_live_browser.py drives a real emulator from a real browser."""
 
+import argparse
 import json
 import os
+import signal
 import time
 import urllib.request
 from concurrent.futures import Future
@@ -13,6 +15,7 @@ from urllib.error import HTTPError
 
 import pytest
 
+from epc_hil.cli._live import LiveViews
 from epc_hil.errors import ConfigError
 from epc_hil.live.dashboard import Dashboard
 from epc_hil.live.feed import Publisher
@@ -220,3 +223,34 @@ def test_the_server_runs_behind_the_loop_even_when_the_loop_is_real_time():
         assert os.getpriority(os.PRIO_PROCESS, pid) == os.getpriority(os.PRIO_PROCESS, 0) + 5
     finally:
         dashboard.close()
+
+
+def test_snapshots_the_server_could_not_take_are_on_the_page_and_in_the_run_summary(served):
+    """A server that does not read (stopped here) fills its pipe: the loop's process drops and
+    counts what does not fit, and the count reaches /api/state once the server reads again."""
+    bench, serve = served
+    base, dashboard, _ = serve()
+    assert call(base + "/api/state")[1]["dropped"] == 0
+    os.kill(dashboard.process.pid, signal.SIGSTOP)
+    try:
+        for _ in range(100_000):
+            dashboard.send(b'{"filler": "' + b"x" * 4000 + b'"}')
+            if dashboard.dropped >= 3:
+                break
+    finally:
+        os.kill(dashboard.process.pid, signal.SIGCONT)
+    assert dashboard.dropped >= 3
+    # Until the server has drained its pipe, a publication may be dropped too (and counted).
+    deadline = time.monotonic() + 10
+    while (state := call(base + "/api/state")[1])["dropped"] != dashboard.dropped:
+        assert time.monotonic() < deadline, (state["dropped"], dashboard.dropped)
+        dashboard.publish()
+        time.sleep(0.05)
+    dropped = state["dropped"]
+    views = LiveViews(argparse.Namespace(stream=None, ui="127.0.0.1:0", stream_rate=100.0))
+    try:
+        assert views.summary() == "live views: page updates dropped 0"
+        views.dashboard.dropped = dropped
+        assert views.summary() == f"live views: page updates dropped {dropped}"
+    finally:
+        views.dashboard.close()

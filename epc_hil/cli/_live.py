@@ -65,6 +65,15 @@ class LiveViews:
                 emulator.observers.remove(observer)
             self.publish()
 
+    def summary(self) -> str | None:
+        """What the views could not take at once, for the run's summary; None without views."""
+        parts = []
+        if self.stream is not None:
+            parts.append(f"stream datagrams sent {self.stream.sent} dropped {self.stream.dropped}")
+        if self.dashboard is not None:
+            parts.append(f"page updates dropped {self.dashboard.dropped}")
+        return "live views: " + "  ".join(parts) if parts else None
+
     def publish(self) -> None:
         """The page's faults and verdicts as they are now: after a run, and after its outcome."""
         if self.dashboard is not None:

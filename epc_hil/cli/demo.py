@@ -146,6 +146,8 @@ def _demo(args) -> int:
         for line in summary_lines(outcome):
             print(line)
         print("emulator during the shifts:\n  " + format_summary(shift_summary).replace("\n", "\n  "))
+        if (dropped := views.summary()) is not None:
+            print(dropped)
         plot = recording.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
         print(f"plot: {plot}")
         all_done = len(shifting.shifts) == args.shifts and all(s.done for s in shifting.shifts)

@@ -80,6 +80,8 @@ def _run(args) -> int:
     finally:
         live.end()
         print(format_summary(emulator.summary()))
+        if (dropped := views.summary()) is not None:
+            print(dropped)
     if scenario is None:
         return 0
     outcome = report_outcome(emulator.outcome(), args.json, args.junit)

@@ -7,7 +7,8 @@ that answering a request never takes the loop's interpreter. What stays here is 
   handing it over;
 - ``send(data)``, a sink of ``feed.Publisher``: the snapshot's bytes, as the loop encoded them,
   into a pipe to the server, without waiting (a full pipe drops that one, counted); with every
-  tenth, and whenever a fault came or went, the run's faults and its scenario's verdicts;
+  tenth, and whenever a fault came or went, the run's faults, its scenario's verdicts and the
+  count of messages dropped so far, which the page shows;
 - a thread asleep on the other pipe until the page asks for a change (pause, resume, reset,
   inject, clear), which it makes through the emulator's requests, done at the next period
   boundary in the loop's thread, and answers. A request without the token, from another
@@ -97,7 +98,7 @@ class Dashboard:
             return
         records = list(self.run.records) if records is None else records
         self._records = len(records)
-        self._put(RUN, encode({"active_faults": active_faults(records),
+        self._put(RUN, encode({"dropped": self.dropped, "active_faults": active_faults(records),
                                "events": [_record(r) for r in records[-EVENTS:]],
                                "scenario": self.progress() if self.progress is not None else None}))
 

@@ -110,7 +110,7 @@ class Window:
     def __init__(self, rate: float):
         self._snaps: deque[dict] = deque(maxlen=max(1, int(rate * WINDOW)))
         self._seq = 0
-        self.run = {"active_faults": [], "events": [], "scenario": None}
+        self.run = {"dropped": 0, "active_faults": [], "events": [], "scenario": None}
 
     def add(self, snap: dict) -> None:
         self._seq += 1

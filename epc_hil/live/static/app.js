@@ -139,6 +139,9 @@ async function pollState() {
       $("run-state").textContent = "no new data (run ended?)";
       $("run-state").className = "badge";
     }
+    // Updates the loop's process could not hand to this page's server at once (it was behind).
+    $("dropped").textContent = st.dropped;
+    $("dropped").className = st.dropped ? "warn" : "";
     showFaults(st.active_faults);
     showScenario(st.scenario);
     $("events").replaceChildren(...st.events.map((r) => {
