@@ -137,6 +137,8 @@ class ScenarioRun:
         none = np.zeros(0)
         self._sample = Sample(0.0, none, none, none, none, none)
         self.fault_bits = 0
+        # The active faults as (kind, parameters with their defaults), for the DTC table.
+        self.active_faults: list[tuple[str, dict]] = []
         self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
         self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
         self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
@@ -204,11 +206,6 @@ class ScenarioRun:
         self.codec.apply_tx(ctx.tx)
         self._stale = False
 
-    @property
-    def active_faults(self) -> list[tuple[str, dict]]:
-        """The active faults as (kind, parameters with their defaults), for the DTC table."""
-        return [(a.event.kind.name, fault_parameters(a.event.kind.name, a.event.params)) for a in self.active]
-
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``
         fire at the next ``step`` (the loop asks before the step of the same boundary)."""
@@ -250,6 +247,9 @@ class ScenarioRun:
         self.fault_bits = 0
         for a in self.active:
             self.fault_bits |= 1 << GROUPS.index(a.fault.group)
+        # Made here, where the active faults change, rather than each period the J1939 node reads it.
+        self.active_faults = [(a.event.kind.name, fault_parameters(a.event.kind.name, a.event.params))
+                              for a in self.active]
         self._sensor_faults = any(a.fault.group == "sensor" for a in self.active)
         log.info("%s", record)
         if self.on_event is not None:
