@@ -5,6 +5,7 @@ repeats from the command line."""
 import dataclasses
 import json
 import os
+import threading
 
 import pytest
 
@@ -115,6 +116,13 @@ def test_an_interrupted_campaign_returns_the_runs_that_finished(campaign, tmp_pa
     assert out.interrupted and 3 <= len(results) < len(campaign.runs)
     data = json.loads(json_bytes(campaign, results, tmp_path, "partial.json"))
     assert data["complete"] is False and data["passed"] is False and len(data["runs"]) == len(results)
+
+
+def test_a_campaign_that_ends_leaves_no_thread_of_its_pool_behind(failing):
+    before = set(threading.enumerate())
+    results, out = run(failing)
+    assert len(results) == 2 and not out.interrupted
+    assert set(threading.enumerate()) <= before
 
 
 @pytest.fixture(scope="module")

@@ -212,7 +212,10 @@ def run_all(specs, executor: Executor, fresh, on_result=None, task=execute, in_f
     finally:
         for future in running:
             future.cancel()
-        executor.shutdown(wait=False)
+        # A pool with nothing left to run is joined: one let go of unjoined leaves its manager
+        # thread to race the interpreter's exit, which then writes to a pipe already closed
+        # ("Exception ignored ... OSError: Bad file descriptor" after a complete campaign).
+        executor.shutdown(wait=not running)
     return out
 
 
