@@ -372,6 +372,14 @@ def _advance(w, u, d):
     return model.domain_violation(x, p)
 
 
+@jit
+def _signals(w, u, d, out):
+    """``model.signals`` of the state in w: the stepper's one array in place of the four
+    (x, p and the load curve) that it holds, each of which costs the call a type check."""
+    n_load = (w.size - LOAD) // 2
+    model.signals(w[XS:PS], u, d, w[PS:F], w[LOAD:LOAD + n_load], w[LOAD + n_load:], out)
+
+
 key_caches_on(globals(), model, P, state)
 
 
@@ -430,6 +438,11 @@ class RealTimeStepper(Stepper):
         n_gas = max(1, math.ceil(dt / self.gas_step - 1e-9))
         n_half = max(1, math.ceil(dt / n_gas / (2.0 * self.valve_step) - 1e-9))
         return n_gas, 2 * n_half * n_gas
+
+    def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        out = np.empty(state.N_SIGNALS)
+        _signals(self._work, u, d, out)
+        return out
 
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         if dt != self._dt:
