@@ -135,8 +135,10 @@ class VirtualClock:
         """Maps a wall-clock time stamp onto simulated time: a frame stamped between reaching
         two deadlines arrived during the period that ends at the later one, where the loop
         drains it when it keeps up. Older than the history: its first deadline."""
-        walls, k0, period = self._walls, self._k0, self.period
-        return lambda stamp: (k0 + bisect.bisect_right(walls, stamp)) * period
+        return self._arrival  # the history changes only in ``wait``: the same map all period
+
+    def _arrival(self, stamp: float) -> float:
+        return (self._k0 + bisect.bisect_right(self._walls, stamp)) * self.period
 
     def done(self) -> bool:
         self._k += 1
