@@ -5,10 +5,13 @@ actuator, and the reference ECU, as J1939 nodes, as a live run has them."""
 import dataclasses
 from pathlib import Path
 
+import can
+import numpy as np
 import pytest
 
 import epc_hil.emulator
 from epc_hil.campaigns import execute
+from epc_hil.codec.ecu_side import EcuCodec
 from epc_hil.campaigns.format import parse_campaign
 from epc_hil.cli import main
 from epc_hil.errors import ConfigError
@@ -90,3 +93,28 @@ def test_a_campaign_over_the_example_runs_each_variant_with_the_nodes():
                               SCENARIOS_DIR / "campaigns" / "dtc.toml")
     outcomes = [execute.run_one(spec) for spec in campaign.runs]
     assert len(outcomes) == 2 and all(o.passed for o in outcomes), [summary_lines(o) for o in outcomes]
+
+
+def test_an_ecu_that_falls_silent_in_a_network_run_is_one_command_timeout():
+    """Simulated time starts once the actuator has claimed its address, a quarter second after
+    the bus's: the command timeout runs on the bus's clock alone, so one silence counts once."""
+    scenario = parse_scenario({**COIL, "events": [], "duration": 1.0, "network": True,
+                               "expect": [{"always": "x_pst >= 0"}]}, Path("silent.toml"))
+    with epc_hil.emulator.Emulator(None, scenario=scenario, network=scenario.network) as emulator:
+        ecu, tap = EcuCodec(emulator.matrix), can.Bus(interface="virtual", channel=emulator.channel)
+
+        def commands_until_0_6_s(e):
+            t = e.loop.clock.deadline
+            if t < 0.6:
+                for frame in ecu.frames_due(t, np.array([0.3, 0.0, 0.0, 0.0])):
+                    tap.send(frame)
+            while tap.recv(timeout=0) is not None:
+                pass
+
+        try:
+            emulator.run_scenario(each_period=commands_until_0_6_s)
+        finally:
+            tap.shutdown()
+        summary = emulator.summary()
+    assert summary["j1939"]["address_claims"] == 1 and summary["frames_in"]["ok"] > 100
+    assert summary["command_timeouts"] == 1
