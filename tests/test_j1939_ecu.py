@@ -4,6 +4,7 @@ stops on a red stop lamp while an amber warning alone latches nothing."""
 
 from pathlib import Path
 
+import can
 import pytest
 
 from epc_hil.j1939.dtc import LAMPS, Dtc
@@ -84,3 +85,30 @@ def test_the_ecu_stops_when_the_actuators_dm1_stops_while_its_sensor_frames_go_o
     # on the ECU's clock (simulated time, which starts once the actuator is on the network, 0.25 s
     # into the bus's): 3 s after the last DM1, within two command periods (its drain, the tick)
     assert fault.t - (dm1s[-1] - 0.25) == pytest.approx(3.0, abs=11e-3)
+
+
+def test_a_request_for_the_ecus_command_message_is_answered_by_it_not_nacked():
+    scenario = parse_scenario({"name": "ecu", "description": "d", "duration": 0.6,
+                               "ecu": {"step": [{"at": 0.05, "setpoint_mm": 10.0}]}}, Path("ecu.toml"))
+    with Emulator(scenario=scenario, network=True) as emulator:
+        tap = can.Bus(interface="virtual", channel=emulator.channel)
+        seen, asked = [], []
+
+        def ask_once_at_0_5_s(e):
+            if e.t >= 0.5 and not asked:  # from a third node, 0x27, to the ECU (0x03)
+                tap.send(can.Message(arbitration_id=0x18EA0327, is_extended_id=True,
+                                     data=(0xFF10).to_bytes(3, "little")))
+                asked.append(e.t)
+            while (m := tap.recv(timeout=0)) is not None:
+                seen.append((e.t, m.arbitration_id))
+
+        try:
+            emulator.run_scenario(each_period=ask_once_at_0_5_s)
+        finally:
+            tap.shutdown()
+        node = emulator.reference_ecu.j1939
+    assert node.counts["answered"] == 1 and node.counts["nacks"] == 0
+    assert not [i for _, i in seen if i & 0x3FF00FF == 0x0E80003]  # no acknowledgement from the ECU
+    # the ECU's next tick sends its command message, the answer, within one of its periods
+    after = [t for t, i in seen if i == 0x0CFF1003 and t > asked[0]]
+    assert after and after[0] - asked[0] <= emulator.reference_ecu.period + 2e-3

@@ -9,6 +9,7 @@ Both run every period, so each message's work is laid out at load time as tuples
 numbers (cantools' general encoder would cost tens of microseconds per frame).
 """
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -337,3 +338,9 @@ class Node:
     def tx_settings(self) -> dict[str, TxSettings]:
         """Bus-fault hooks by message name, for every message this side sends."""
         return self.transmitter.settings
+
+    @functools.cached_property
+    def by_pgn(self) -> dict[int, str]:
+        """The messages this side sends by broadcast (PDU2) PGN: a J1939 request may ask for each."""
+        return {box.message.pgn: name for name, box in self.transmitter.outboxes.items()
+                if box.message.pgn is not None and (box.message.pgn >> 8) & 0xFF >= 240}

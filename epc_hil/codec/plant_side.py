@@ -58,9 +58,6 @@ class PlantCodec(Node):
             carries_status = box.bindings[0] in m.status
             self._sources[name] = ([b.name if carries_status else SIGNAL_NAMES.index(b.name)
                                     for b in box.bindings], carries_status)
-        # The messages this side sends by broadcast (PDU2) PGN: a J1939 request may ask for each.
-        self.by_pgn = {box.message.pgn: name for name, box in self.transmitter.outboxes.items()
-                       if box.message.pgn is not None and (box.message.pgn >> 8) & 0xFF >= 240}
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
         self._requests = m.choices.get("request", {})
         # The duties handed out by ``command``: a new vector for each command applied, never

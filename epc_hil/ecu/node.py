@@ -38,8 +38,9 @@ class EcuNode:
                          for name, slots in self.codec.slots.items()}
         self._fresh_t, self._fresh = None, {}
         # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
-        # address before it commands, and reads the actuator's DM1, found by the actuator's NAME.
-        self.j1939 = node_for(self.codec) if network else None
+        # address before it commands, reads the actuator's DM1, found by the actuator's NAME,
+        # and answers requests for its command messages.
+        self.j1939 = node_for(self.codec, answers=True) if network else None
         senders = {box.message.sender for box in self.codec.receiver.inboxes.values()}
         self._actuator = next((m.j1939[s] for s in senders if s in m.j1939), None)
         self._dm1: tuple | None = None
@@ -108,6 +109,8 @@ class EcuNode:
         if self.j1939 is not None:
             frames = self.j1939.frames_due(t)
         if self.j1939 is None or self.j1939.may_transmit(t):
+            if self.j1939 is not None:
+                self.j1939.pop_asked()  # every command message goes out each tick: that is the answer
             frames += self.codec.command_frames(duties, t)
         for frame in frames:
             self.bus.send(frame)
