@@ -11,6 +11,7 @@ over it only when the run ends well, so that a failed or killed run leaves an ea
 as it was (``check_outputs`` refuses an output that names an input or another output).
 """
 
+import functools
 import os
 import pickle
 import stat
@@ -50,6 +51,18 @@ def read_text(path, what: str) -> str:
                           f"{exc.start}); save the {what} as UTF-8") from None
 
 
+def file_version(path) -> tuple | None:
+    """What tells one version of a regular file from another: its real path and stat; None for
+    anything else (no such file, a pipe). What is parsed from the file may be kept under it."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    if not stat.S_ISREG(st.st_mode):
+        return None
+    return os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
 def read_toml(path, what: str) -> dict:
     """The TOML document of ``path``, checked as ``read_text`` does and nested at most
     ``MAX_TOML_DEPTH`` deep.
@@ -58,22 +71,16 @@ def read_toml(path, what: str) -> dict:
     session or a script builds reads the same mapping, DTC table and parameters, and parsing
     them costs milliseconds where a copy of the document costs a tenth of one. Each caller
     gets a document of its own to change as it likes."""
-    try:
-        st = os.stat(path)
-        key = (os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
-    except (OSError, ValueError):
-        key = None  # read_text says what is wrong
-    if key is not None and stat.S_ISREG(st.st_mode):
-        if (kept := _TOML_KEPT.get(key)) is None:
-            kept = _TOML_KEPT[key] = pickle.dumps(_parse_toml(path, what))
-            while len(_TOML_KEPT) > _TOML_KEEP:
-                del _TOML_KEPT[next(iter(_TOML_KEPT))]  # the oldest
-        return pickle.loads(kept)
-    return _parse_toml(path, what)
+    version = file_version(path)
+    if version is None:
+        return _parse_toml(path, what)  # which says what is wrong with it
+    return pickle.loads(_kept_toml(version, path, what))
 
 
-_TOML_KEEP = 32  # documents kept
-_TOML_KEPT: dict[tuple, bytes] = {}  # pickled, by path and stat
+@functools.lru_cache(maxsize=32)
+def _kept_toml(version: tuple, path, what: str) -> bytes:
+    """The document of one version of a file, pickled: each ``loads`` is a copy of its own."""
+    return pickle.dumps(_parse_toml(path, what))
 
 
 def _parse_toml(path, what: str) -> dict:

@@ -16,7 +16,7 @@ import cantools
 from epc_hil.codec.e2e import DATA_ID_MODES, PROFILES, CheckParams, Custom, CustomCrc, Layout, Protection, Standard
 from epc_hil.codec.layout import Field, counts_within
 from epc_hil.errors import ConfigError
-from epc_hil.files import check_keys, read_toml
+from epc_hil.files import check_keys, file_version, read_toml
 from epc_hil.j1939.config import KEYS as J1939_NM_KEYS
 from epc_hil.j1939.config import node_configs
 from epc_hil.j1939.node import NodeConfig
@@ -171,8 +171,10 @@ def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = N
 
 def _read_dbc(path: Path):
     try:
-        stat = path.stat()
-        return _parse_dbc(str(path.resolve()), (stat.st_ino, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns))
+        version = file_version(path)
+        if version is None:  # none, or not a regular file: cantools says what is wrong
+            return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+        return _parse_dbc(version)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such DBC file") from None
     except Exception as exc:  # cantools raises its own parse errors and plain ones alike
@@ -180,11 +182,12 @@ def _read_dbc(path: Path):
 
 
 @functools.lru_cache(maxsize=8)
-def _parse_dbc(path: str, version: tuple):
-    """The DBC as cantools parses it, once per file and ``version`` (its stat): a campaign, a
-    test session or a script builds many emulators from one file, and parsing it costs tens
-    of milliseconds, a tenth of a short closed-loop run. Only read from: ``Matrix`` copies out."""
-    return cantools.database.load_file(path, database_format="dbc", strict=True)
+def _parse_dbc(version: tuple):
+    """The DBC as cantools parses it, once per version of the file (``files.file_version``): a
+    campaign, a test session or a script builds many emulators from one file, and parsing it
+    costs tens of milliseconds, a tenth of a short closed-loop run. Only read from: ``Matrix``
+    copies out."""
+    return cantools.database.load_file(version[0], database_format="dbc", strict=True)
 
 
 class _Loader:

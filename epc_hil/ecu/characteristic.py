@@ -59,8 +59,9 @@ class Characteristic:
     def __post_init__(self):
         # Per unit of the gas's p V^kappa: the pressure at each table point.
         object.__setattr__(self, "_per_c", (self.V_d + self.A * self.x) ** -self.kappa)
-        object.__setattr__(self, "_p_in", self.p_amb + self.F_net / (self.A * (1 + self.mu)))
-        object.__setattr__(self, "_p_out", self.p_amb + self.F_net / (self.A * (1 - self.mu)))
+        p_in, p_out = _band(self.F_net, self.A, self.mu, self.p_amb)
+        object.__setattr__(self, "_p_in", p_in)
+        object.__setattr__(self, "_p_out", p_out)
         # Load the compiled code now (milliseconds; seconds when it compiles), not at a
         # real-time run's first prediction.
         self.band(float(self.x[0]))
@@ -76,14 +77,13 @@ class Characteristic:
 
     def band(self, x: float) -> tuple[float, float]:
         """(p_in, p_out): below p_in the piston at rest at ``x`` starts in, above p_out out."""
-        F = _interp(x, self.x, self.F_net)
-        return self.p_amb + F / (self.A * (1 + self.mu)), self.p_amb + F / (self.A * (1 - self.mu))
+        return _band_at(x, self.x, self.F_net, self.A, self.mu, self.p_amb)
 
     def holding(self, x: float, p_ch: float) -> "Characteristic":
         """The calibration with the least friction coefficient, at least ``mu``, that holds a
         piston at rest at ``x`` with ``p_ch`` in the chamber: the piston seen standing there is
         the measurement that the nominal one is too low."""
-        F = _interp(x, self.x, self.F_net)
+        F = float(np.interp(x, self.x, self.F_net))
         gauge_force = (p_ch - self.p_amb) * self.A
         if gauge_force <= 0:
             return self
@@ -98,27 +98,21 @@ class Characteristic:
 
 
 @jit
-def _interp(x, xp, fp):
-    """``np.interp(x, xp, fp)`` for one ``x`` (``xp`` increasing, ``fp`` finite), by its arithmetic."""
-    n = len(xp)
-    if np.isnan(x):
-        return x
-    if x < xp[0]:
-        return fp[0]
-    if x >= xp[n - 1]:
-        return fp[n - 1]
-    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
-    if xp[j] == x:
-        return fp[j]
-    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
-    return slope * (x - xp[j]) + fp[j]
+def _band(F, A, mu, p_amb):
+    """(p_in, p_out) of a piston at rest held by the net spring force ``F`` (a number or an array)."""
+    return p_amb + F / (A * (1 + mu)), p_amb + F / (A * (1 - mu))
+
+
+@jit
+def _band_at(x, xs, F_net, A, mu, p_amb):
+    """``_band`` at ``x`` of the table."""
+    return _band(np.interp(x, xs, F_net), A, mu, p_amb)
 
 
 @jit
 def _rest(x, p_ch, gas, xs, F_net, per_c, A, mu, p_amb):
     """``Characteristic.rest`` along the table; ``gas`` is the adiabat's p V^kappa."""
-    F = _interp(x, xs, F_net)
-    p_in, p_out = p_amb + F / (A * (1 + mu)), p_amb + F / (A * (1 - mu))
+    p_in, p_out = _band_at(x, xs, F_net, A, mu, p_amb)
     if p_in <= p_ch <= p_out:
         return x
     n = len(xs)

@@ -79,7 +79,7 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
         bounds = self._bounds
         t = sample.t
         if bounds is None or t < bounds[1] or t > bounds[2]:
-            return self.verdict is None or self.overdue is not None
+            return self.listening
         opens = bounds[0]
         if self.verdict is not None:
             # A missed deadline still measures how late the condition came true: the
@@ -88,7 +88,7 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
                 self.verdict.margin, self.overdue = self.overdue - t, None
             return self.overdue is not None
         self._judge(sample, t, opens)
-        return self.verdict is None or self.overdue is not None
+        return self.listening
 
     def _judge(self, sample: Sample, t: float, opens: float) -> None:
         """An undecided expectation's sample inside its window."""
