@@ -25,7 +25,9 @@ The parse is compiled to one Python function of the sample (per result wanted), 
 code of temporaries, since a period evaluates every waiting condition and a tree of small
 calls cost several times the arithmetic. The generated code holds only the grammar's
 operators and names the parser made up; the numbers and the variables' readers are bound to
-those names, so nothing of the condition's text is ever run.
+those names, so nothing of the condition's text is ever run. A reader that carries ``code``
+(the resolver's own expression of the sample ``s`` for the same read, never text of the
+condition) is written in place of its call.
 """
 
 import functools
@@ -54,7 +56,7 @@ _COMPARE = {  # the margin of a comparison: how far it is from flipping
 _STRICT = {"<", ">", "!="}  # a zero margin is false for these, true for the others
 _KEYWORDS = {"and", "or", "not", "abs"}
 
-Value = Callable[[object], float]  # reads one number from a run's sample
+Value = Callable[[object], float]  # reads one number from a run's sample (and may carry its ``code``)
 
 
 class ConditionError(ConfigError):
@@ -103,8 +105,9 @@ class _Parser:
     """Parses the tokens and writes the condition as straight-line Python, one statement per
     node in evaluation order (every operand of ``and`` and ``or`` is evaluated, as the margin
     needs): terms as temporaries ``v<n>``, conditions as ``h<n>`` (holds) and ``m<n>``
-    (margin). Each variable is read once, by its reader bound to a name ``r<n>``; numbers are
-    bound to names ``c<n>``: no text of the condition reaches the generated code."""
+    (margin). Each variable is read once, by its reader's ``code`` or by its reader bound to a
+    name ``r<n>``; numbers are bound to names ``c<n>``: no text of the condition reaches the
+    generated code."""
 
     def __init__(self, text: str, resolve: Callable[[str], Value]):
         self.toks, self.i, self.resolve, self.names = _tokens(text), 0, resolve, []
@@ -258,10 +261,14 @@ class _Parser:
         if tok in _KEYWORDS or not (tok[0].isalpha() or tok[0] == "_"):
             raise ConditionError(f"expected a number or a variable, found {tok!r}")
         if tok not in self.read:
-            reader = self._new("r")
-            self.bound[reader] = self.resolve(tok)
+            reader = self.resolve(tok)
             self.names.append(tok)
-            self.read[tok] = self._let(f"{reader}(s)")
+            code = getattr(reader, "code", None)
+            if code is None:  # a reader the code cannot inline: called by the name bound to it
+                name = self._new("r")
+                self.bound[name] = reader
+                code = f"{name}(s)"
+            self.read[tok] = self._let(code)
         return self.read[tok]
 
     def functions(self, h: str, m: str) -> dict:

@@ -53,7 +53,8 @@ _DM1 = re.compile(r"dm1\.(\d+)\.(\d+)$")
 
 
 def resolve(name: str):
-    """A reader of variable ``name`` from a ``Sample``; KeyError if there is no such variable."""
+    """A reader of variable ``name`` from a ``Sample``; KeyError if there is no such variable.
+    The readers of the vectors' elements and of ``t`` carry their ``code`` (``_inline``)."""
     if name == "dm1.count":
         return lambda s: float(len(s.dm1))
     if m := _DM1.match(name):
@@ -63,7 +64,14 @@ def resolve(name: str):
         return lambda s: float(dtc in s.dm1)
     vector, i = VARIABLES[name]
     if vector == "t":
-        return lambda s: s.t
+        return _inline(lambda s: s.t, "s.t")
     array = operator.attrgetter(vector)
     # item() makes no numpy scalar on the way: half the time of float(array[i]), the same value
-    return lambda s: float(array(s).item(i))
+    return _inline(lambda s: float(array(s).item(i)), f"float(s.{vector}.item({i}))")
+
+
+def _inline(read, code: str):
+    """``read`` with ``code``, the same read as an expression of the sample ``s``, which a
+    compiled condition writes in place of a call of ``read`` (the call cost more than the read)."""
+    read.code = code
+    return read
