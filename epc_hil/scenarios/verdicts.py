@@ -1,6 +1,7 @@
 """Expectations watched sample by sample, each ending in a verdict with the time and the
 values that decided it. No trace is kept: a run of any length costs the same memory."""
 
+import math
 from dataclasses import dataclass, field
 
 from epc_hil.scenarios.format import Expectation
@@ -41,10 +42,12 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
     def __init__(self, exp: Expectation, end: float):
         self.exp, self.end = exp, end
         self.verdict: Verdict | None = None  # set once decided
-        # The window of the anchor last seen, kept while the anchor stays: (opens, the first and
-        # the last sample time inside it), or None while the anchor event has not fired.
+        # The window of the anchor last seen, kept while the anchor stays: when it opens, the
+        # first and the last sample time inside it (none while the anchor event has not fired),
+        # and the last time an eventually may come true in time.
         self._anchor: object = _UNSEEN
-        self._bounds: tuple[float, float, float] | None = None
+        self._opens, self._first, self._last, self._deadline = 0.0, math.inf, -math.inf, math.inf
+        self._reading = exp.condition.reading
         self.samples = 0
         # (margin, t, values) and (t, values): the values of condition.names, in that order
         self.closest: tuple[float, float, tuple] | None = None
@@ -73,51 +76,53 @@ is undefined (reads a NaN). ``always`` fails at the first sample where the
         """Take the sample at ``sample.t``, ``anchor`` the time the ``after`` event fired (None:
         not yet); whether the monitor is still ``listening``."""
         if anchor != self._anchor:
-            window = self._window(anchor)
             self._anchor = anchor
-            self._bounds = None if window is None else (window[0], window[0] - _EPS, window[1] + _EPS)
-        bounds = self._bounds
+            window = self._window(anchor)
+            if window is None:
+                self._first, self._last = math.inf, -math.inf
+            else:
+                self._opens, closes = window
+                self._first, self._last = self._opens - _EPS, closes + _EPS
+                if self.exp.within is not None:
+                    self._deadline = self._opens + self.exp.within + _EPS
         t = sample.t
-        if bounds is None or t < bounds[1] or t > bounds[2]:
-            return self.listening
-        opens = bounds[0]
-        if self.verdict is not None:
-            # A missed deadline still measures how late the condition came true: the
-            # failure's margin (negative, s).
-            if self.overdue is not None and self.exp.condition.holds(sample):
+        if self._first <= t <= self._last:
+            if self.verdict is None:
+                self._judge(sample, t)
+            elif self.overdue is not None and self.exp.condition.holds(sample):
+                # A missed deadline still measures how late the condition came true: the
+                # failure's margin (negative, s).
                 self.verdict.margin, self.overdue = self.overdue - t, None
-            return self.overdue is not None
-        self._judge(sample, t, opens)
-        return self.listening
+        return self.verdict is None or self.overdue is not None  # listening, without the property's call
 
-    def _judge(self, sample: Sample, t: float, opens: float) -> None:
+    def _judge(self, sample: Sample, t: float) -> None:
         """An undecided expectation's sample inside its window."""
         # The values of the condition's variables (in ``condition.names`` order) come along:
         # kept as they are, made a dict only for the verdict, since most are replaced by later ones.
-        holds, margin, values = self.exp.condition.reading(sample)
+        holds, margin, values = self._reading(sample)
         self.samples += 1
         if margin != margin:
             # A NaN reading decides nothing in the ECU's favour: the expectation fails on it.
             self._decide(False, t, values, f"undefined (a NaN value) at {t:.4f} s")
             return
         kind = self.exp.kind
-        if kind in ("always", "never"):
+        if kind != "eventually":
             violated = holds if kind == "never" else not holds
             margin = -margin if kind == "never" else margin
             if violated:
                 verb = "true" if kind == "never" else "false"
                 self._decide(False, t, values, f"{verb} at {t:.4f} s", margin)
-                return
-            if self.closest is None or margin < self.closest[0]:
+            elif self.closest is None or margin < self.closest[0]:
                 self.closest = (margin, t, values)
             return
+        opens = self._opens
         if self.became_true is None:
-            if holds and t <= opens + self.exp.within + _EPS:
+            if holds and t <= self._deadline:
                 self.became_true = (t, values)
                 if not self.exp.hold:
-                    self._decide(True, t, self.became_true[1], f"true at {t:.4f} s, {t - opens:.4f} s after "
+                    self._decide(True, t, values, f"true at {t:.4f} s, {t - opens:.4f} s after "
                                  f"{self._origin(opens)}", opens + self.exp.within - t)
-            elif t > opens + self.exp.within + _EPS:
+            elif t > self._deadline:
                 self.overdue = opens + self.exp.within
                 self._decide(False, self.last[0] if self.last else t, self.last[1] if self.last else values,
                              f"still false at the deadline, {self.exp.within:g} s after {self._origin(opens)}")
