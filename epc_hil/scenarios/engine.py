@@ -8,7 +8,7 @@ the virtual clock, and of the offline runner alike. Each period, at the boundary
    the codec's transmit settings from the active faults (while none is active they keep the
    fault-free values of the last rebuild); ``u`` is the command the loop applies;
 2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns
-   (the signals themselves while no fault is active); the sample (state, duties,
+   (the signals themselves while no sensor fault is active); the sample (state, duties,
    disturbances, true and sensed signals) goes to the expectations that may still change
    and to the condition triggers;
 3. ``transmit(t, frames)``: the bus faults filter the frames to send.
@@ -139,7 +139,9 @@ class ScenarioRun:
         self.fault_bits = 0
         # The active faults as (kind, parameters with their defaults), for the DTC table.
         self.active_faults: list[tuple[str, dict]] = []
-        self._sensor_faults = False  # whether a sensor fault is active: the signals then checked
+        # The active faults whose sense or transmit acts (the others' are no-ops), in the order applied.
+        self._sensing: list[Fault] = []
+        self._transmitting: list[Fault] = []
         self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
         self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
 
@@ -250,7 +252,8 @@ class ScenarioRun:
         # Made here, where the active faults change, rather than each period the J1939 node reads it.
         self.active_faults = [(a.event.kind.name, fault_parameters(a.event.kind.name, a.event.params))
                               for a in self.active]
-        self._sensor_faults = any(a.fault.group == "sensor" for a in self.active)
+        self._sensing = [a.fault for a in self.active if type(a.fault).sense is not Fault.sense]
+        self._transmitting = [a.fault for a in self.active if type(a.fault).transmit is not Fault.transmit]
         log.info("%s", record)
         if self.on_event is not None:
             self.on_event(record)
@@ -258,12 +261,12 @@ class ScenarioRun:
     # -- 2. the signals at the boundary --------------------------------------------------
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
-        if self.active:  # np.errstate costs as much as the rest of this, so only where it acts
+        if self._sensing:  # np.errstate costs as much as the rest of this, so only where it acts
             sensed = signals.copy()
             with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
-                for a in self.active:
-                    a.fault.sense(sensed, t)
-            if self._sensor_faults and not np.isfinite(sensed).all():
+                for fault in self._sensing:
+                    fault.sense(sensed, t)
+            if not np.isfinite(sensed).all():
                 self._not_a_number(sensed, t)
         else:
             sensed = signals  # as the plant gives them: nothing writes either array after this
@@ -295,8 +298,8 @@ class ScenarioRun:
         if self.ctx.released:
             frames = self.ctx.released + list(frames)
             self.ctx.released = []
-        for a in self.active:
-            frames = a.fault.transmit(self.ctx, frames, t)
+        for fault in self._transmitting:
+            frames = fault.transmit(self.ctx, frames, t)
         return frames
 
     def finish(self, t: float) -> list[Verdict]:

@@ -100,7 +100,8 @@ class Param:
 
 class Fault:
     """One applied fault. Every hook but the ones a fault needs is a no-op, so the engine calls
-    all of them on every active fault without asking its kind."""
+    them without asking its kind: ``model`` on every active fault, ``sense`` and ``transmit``
+    on those that override them (a period copies the signals only for a fault that senses)."""
 
     group = ""
 
