@@ -3,6 +3,7 @@ executor and worker count, a Dask LocalCluster included; the single run a summar
 repeats from the command line."""
 
 import dataclasses
+import gc
 import json
 import os
 import threading
@@ -123,6 +124,13 @@ def test_a_campaign_that_ends_leaves_no_thread_of_its_pool_behind(failing):
     results, out = run(failing)
     assert len(results) == 2 and not out.interrupted
     assert set(threading.enumerate()) <= before
+
+
+def test_a_pool_worker_keeps_what_it_inherited_out_of_the_collectors_view():
+    # A full collection in a forked worker would otherwise walk (and write to) every object of
+    # the parent, the compiled code's included: about 80 ms each time.
+    with execute.process_pool(1) as pool:
+        assert pool.submit(gc.get_freeze_count).result() > 10_000
 
 
 @pytest.fixture(scope="module")

@@ -9,6 +9,7 @@ killed it), and an interrupted campaign returns what had finished.
 """
 
 import functools
+import gc
 import multiprocessing
 import os
 import signal
@@ -134,17 +135,23 @@ def warm() -> None:
     stepper.signals(np.zeros(N_INPUTS), D_NOMINAL.copy())
 
 
-def _ignore_interrupt() -> None:
+def _start_worker() -> None:
     # Ctrl-C reaches the whole process group: the parent stops the campaign, the workers
     # finish the run they have.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # What the worker inherited (some 150,000 objects: modules, numba's dispatchers, the
+    # matrix) lives as long as it does: kept out of the collector's view, a full collection
+    # walks only what the runs made, and does not write to the pages shared with the parent
+    # (here a worker's first full collection took 190 ms of CPU, a tenth of its first 16 runs;
+    # frozen, all its collections over them took 10 ms).
+    gc.freeze()
 
 
 def process_pool(jobs: int) -> ProcessPoolExecutor:
     """A pool of ``jobs`` processes forked from this one, which has the compiled code loaded."""
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    return ProcessPoolExecutor(jobs, mp_context=context, initializer=_ignore_interrupt)
+    return ProcessPoolExecutor(jobs, mp_context=context, initializer=_start_worker)
 
 
 def default_jobs() -> int:
