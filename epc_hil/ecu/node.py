@@ -32,11 +32,9 @@ class EcuNode:
         m = self.codec.matrix
         # Failed frames are named by message: by J1939 PGN, whatever address sent them.
         self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
-        # The plant signals each message carries (index, name), and the values that arrived at
-        # ``_fresh_t``.
-        self._carried = {name: [(k, SIGNAL_NAMES[k]) for k in slots if isinstance(k, int)]
+        # The plant signals each message carries: (index, name).
+        self._carried = {name: tuple((k, SIGNAL_NAMES[k]) for k in slots if isinstance(k, int))
                          for name, slots in self.codec.slots.items()}
-        self._fresh_t, self._fresh = None, {}
         # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
         # address before it commands, reads the actuator's DM1, found by the actuator's NAME,
         # and answers requests for its command messages.
@@ -61,14 +59,9 @@ class EcuNode:
             return
         receiver = self.codec.receiver
         if self.codec.receive(msg, t):
-            # The ECU hears every value that arrived at this instant: this frame's and those of
-            # the frames before it at the same t (a plausibility check may compare them).
-            if t != self._fresh_t:
-                self._fresh_t, self._fresh = t, {}
-            signals = self.codec.signals
-            for k, name in self._carried[receiver.last_message]:
-                self._fresh[name] = float(signals[k])
-            self.ecu.sensors(t, dict(self._fresh), receiver.last_message)
+            item = self.codec.signals.item  # a Python float: cheaper than float() of a numpy scalar
+            message = receiver.last_message
+            self.ecu.sensors(t, {name: item(k) for k, name in self._carried[message]}, message)
             return
         # Each frame ends in exactly one outcome, the receiver's last.
         if receiver.last_outcome in PROTECTION_ERRORS:

@@ -59,29 +59,38 @@ class FaultWatch:
         self._last: dict[str, float] = {}  # arrival of each watched signal's newest valid frame
         self._failures: dict[str, int] = {}
         self._dm1_at: float | None = None  # arrival of the actuator's last DM1, once one came
+        # (arrival, value) of the newest chamber and supply pressures, for their comparison
+        self._p_ch = self._p_sup = (None, None)
 
     def _latch(self, kind: str, t: float, detail: str) -> None:
         if self.fault is None:
             self.fault = LatchedFault(kind, t, detail)
 
     def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
-        """A valid frame (end-to-end check passed) carrying ``values``, SI, plant names."""
+        """A valid frame (end-to-end check passed) carrying ``values``, SI, plant names. The
+        chamber pressure is compared with the supply pressure sensed at the same instant,
+        whichever frames brought them."""
         p = self.params
         self._failures[message] = 0
-        for name in WATCHED:
-            if name in values:
-                self._last[name] = t
-        if "p_ch" in values:
-            p_ch = values["p_ch"]
+        p_ch, p_sup, x_pst = values.get("p_ch"), values.get("p_sup"), values.get("x_pst")
+        if p_sup is not None:
+            self._p_sup = (t, p_sup)
+        if p_ch is not None:
+            self._last["p_ch"] = t
+            self._p_ch = (t, p_ch)
             if not p.p_ch_min <= p_ch <= p.p_ch_max:
                 self._latch("implausible-pressure", t, f"p_ch = {p_ch:.0f} Pa outside "
                             f"[{p.p_ch_min:.0f}, {p.p_ch_max:.0f}] Pa")
-            elif "p_sup" in values and p_ch > values["p_sup"] + p.p_over_sup:
+        if (p_ch is not None or p_sup is not None) and self._p_ch[0] == t == self._p_sup[0]:
+            p_ch, p_sup = self._p_ch[1], self._p_sup[1]
+            if p.p_ch_min <= p_ch <= p.p_ch_max and p_ch > p_sup + p.p_over_sup:
                 self._latch("implausible-pressure", t, f"p_ch = {p_ch:.0f} Pa above the "
-                            f"supply p_sup = {values['p_sup']:.0f} Pa")
-        if "x_pst" in values and not p.x_pst_min <= values["x_pst"] <= p.x_pst_max:
-            self._latch("implausible-position", t, f"x_pst = {values['x_pst'] * 1e3:.2f} mm "
-                        f"outside [{p.x_pst_min * 1e3:.1f}, {p.x_pst_max * 1e3:.1f}] mm")
+                            f"supply p_sup = {p_sup:.0f} Pa")
+        if x_pst is not None:
+            self._last["x_pst"] = t
+            if not p.x_pst_min <= x_pst <= p.x_pst_max:
+                self._latch("implausible-position", t, f"x_pst = {x_pst * 1e3:.2f} mm "
+                            f"outside [{p.x_pst_min * 1e3:.1f}, {p.x_pst_max * 1e3:.1f}] mm")
 
     def protection_error(self, t: float, message: str, why: str) -> None:
         """A frame of ``message`` failed its end-to-end check (CRC, counter or length)."""
