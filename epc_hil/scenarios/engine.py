@@ -5,8 +5,9 @@ the virtual clock, and of the offline runner alike. Each period, at the boundary
 
 1. ``step(t, d, u)``: fires the events that are due (times reached, conditions that held at
    the last sample, host triggers, durations run out), then rebuilds ``d``, ``Stepper.p`` and
-   the codec's transmit settings from the active faults (while none is active they keep the
-   fault-free values of the last rebuild); ``u`` is the command the loop applies;
+   the codec's transmit settings from the active faults (only where they may change: a fault
+   applied or cleared, or one whose model varies with time; else they keep what the last
+   rebuild made of them); ``u`` is the command the loop applies;
 2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns
    (the signals themselves while no sensor fault is active); the sample (state, duties,
    disturbances, true and sensed signals) goes to the expectations that may still change
@@ -143,6 +144,8 @@ class ScenarioRun:
         self._sensing: list[Fault] = []
         self._transmitting: list[Fault] = []
         self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
+        self._varying = False  # whether an active fault's model changes with time (Fault.varies)
+        self._next_expiry = math.inf  # s: when the first active fault with a duration runs out
         self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
@@ -168,15 +171,15 @@ class ScenarioRun:
         """The boundary at ``t``; ``u`` is the command the plant applies over the coming period
         (what the loop took from the codec), which the samples read as ``md_*``."""
         self.u = u
-        if self.active:
+        if t >= self._next_expiry:
             for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
                 self._stop(a, t, "expire", f"after {a.event.duration:g} s")
         if self.due or t >= self._next_at:
             self._fire_due(t)
-        # With no fault active, d, p and the transmit settings hold their fault-free values from
-        # the last rebuild on: only the first boundary, and the one after a fault was applied
-        # or cleared, has to write them.
-        if self.active or self._stale:
+        # d, p and the transmit settings hold what the last rebuild made of them until a fault
+        # is applied or cleared, or while an active fault's model changes with time (a ramp):
+        # only those boundaries, and the first, have to write them again.
+        if self._stale or self._varying:
             self._rebuild(t, d)
 
     def _fire_due(self, t: float) -> None:
@@ -207,6 +210,7 @@ class ScenarioRun:
             a.fault.model(ctx, t)
         self.codec.apply_tx(ctx.tx)
         self._stale = False
+        self._varying = any(a.fault.varies(t) for a in self.active)
 
     def trigger(self, t: float, event: int) -> None:
         """The test host asked for event number ``event``: the events with that ``trigger``
@@ -252,6 +256,8 @@ class ScenarioRun:
         # Made here, where the active faults change, rather than each period the J1939 node reads it.
         self.active_faults = [(a.event.kind.name, fault_parameters(a.event.kind.name, a.event.params))
                               for a in self.active]
+        self._next_expiry = min((a.t_on + a.event.duration - _EPS for a in self.active if a.event.duration is not None),
+                                default=math.inf)
         self._sensing = [a.fault for a in self.active if type(a.fault).sense is not Fault.sense]
         self._transmitting = [a.fault for a in self.active if type(a.fault).transmit is not Fault.transmit]
         log.info("%s", record)
@@ -261,12 +267,11 @@ class ScenarioRun:
     # -- 2. the signals at the boundary --------------------------------------------------
 
     def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
-        if self._sensing:  # np.errstate costs as much as the rest of this, so only where it acts
+        if self._sensing:
             sensed = signals.copy()
-            with np.errstate(over="ignore", invalid="ignore"):  # diagnosed below, by signal and fault
-                for fault in self._sensing:
-                    fault.sense(sensed, t)
-            if not np.isfinite(sensed).all():
+            for fault in self._sensing:
+                fault.sense(sensed, t)
+            if not np.isfinite(sensed).all():  # faults that overflow or meet an inf: diagnosed here
                 self._not_a_number(sensed, t)
         else:
             sensed = signals  # as the plant gives them: nothing writes either array after this

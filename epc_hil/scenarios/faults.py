@@ -3,7 +3,8 @@
 A fault acts on the model, not only on the frames: through the disturbances ``d``, the live
 parameter vector ``p``, the sensed signals, the frames to send and the codec's transmit
 settings. The engine rebuilds ``d``, ``p`` and the transmit settings from their fault-free
-values every period and lets the active faults act in the order they were applied, so that
+values and lets the active faults act in the order they were applied (at every boundary
+where the result may change: a fault applied or cleared, or while one ``varies``), so that
 faults compose (two resistance faults multiply, a voltage ramp starts where an earlier step
 left it) and clearing one is simply not applying it any more.
 
@@ -117,8 +118,14 @@ class Fault:
     def model(self, ctx: FaultContext, t: float) -> None:
         """Write ``ctx.d``, ``ctx.p`` and ``ctx.tx`` for this period."""
 
+    def varies(self, t: float) -> bool:
+        """Whether ``model`` may write other values at a later boundary than at ``t``: the
+        engine rebuilds every period only while one active fault says so."""
+        return False
+
     def sense(self, signals: np.ndarray, t: float) -> None:
-        """Change the sensed signals in place."""
+        """Change the sensed signals in place, in Python floats (an overflow is an inf, which
+        the engine diagnoses, not a numpy warning)."""
 
     def transmit(self, ctx: FaultContext, frames: list, t: float) -> list:
         return frames
@@ -210,6 +217,9 @@ class DisturbanceRamp(Fault):
     def model(self, ctx, t):
         ctx.d[self.entry] = _ramp(self.v0, self.to, self.t0, self.ramp, t)
 
+    def varies(self, t):
+        return self.ramp > 0.0 and t < self.t0 + self.ramp  # then _ramp gives ``to`` from t on
+
 
 class ChamberLeak(Fault):
     """A leak from the chamber to ambient through an orifice of the given diameter; the plant
@@ -266,7 +276,7 @@ class SensorOffset(SensorFault):
         self.offset = offset
 
     def sense(self, signals, t):
-        signals[self.i] += self.offset
+        signals[self.i] = signals.item(self.i) + self.offset
 
 
 class SensorGain(SensorFault):
@@ -275,7 +285,7 @@ class SensorGain(SensorFault):
         self.gain = gain
 
     def sense(self, signals, t):
-        signals[self.i] *= self.gain
+        signals[self.i] = signals.item(self.i) * self.gain
 
 
 class SensorNoise(SensorFault):
@@ -286,7 +296,7 @@ class SensorNoise(SensorFault):
         self.std, self.rng = std, np.random.default_rng(seed)
 
     def sense(self, signals, t):
-        signals[self.i] += self.std * self.rng.standard_normal()
+        signals[self.i] = signals.item(self.i) + self.std * self.rng.standard_normal()
 
 
 class SensorDrift(SensorFault):
@@ -300,7 +310,7 @@ class SensorDrift(SensorFault):
         self.t0 = t
 
     def sense(self, signals, t):
-        signals[self.i] += self.rate * (t - self.t0)
+        signals[self.i] = signals.item(self.i) + self.rate * (t - self.t0)
 
 
 # ---- bus -------------------------------------------------------------------------------
