@@ -331,3 +331,23 @@ def test_a_piston_held_short_of_the_predicted_rest_shows_more_friction_than_cali
     assert p_high == pytest.approx(p_ch)
     # A reading no friction explains (held against more than MU_MAX) changes nothing.
     assert degressive.holding(13 * MM, 5 * p_ch) is degressive
+
+
+def test_one_compiled_command_is_the_valve_choice_then_its_duties(springs):
+    degressive, _ = springs
+    rng = np.random.default_rng(3)
+    one, two = (PositionController(ControlParams(), degressive) for _ in range(2))
+    opened = 0
+    for k in range(400):  # a wandering piston and set-point, the chamber pressure around the band
+        t = k * 0.005
+        x_set = float(8 * MM + 6 * MM * np.sin(k / 30))
+        x_pst = float(8 * MM + 6 * MM * np.sin((k - 3) / 30) + rng.normal(0, 0.2 * MM))  # lagging behind
+        p_ch = float(np.mean(degressive.band(x_pst)) + rng.normal(0, 0.3e5))
+        for tracker in (one, two):
+            tracker.observe(t, x_pst)
+            tracker.observe_pressure(t, p_ch)
+        md = one.command(t, x_set, x_pst, p_ch, 22.0)
+        assert md.tolist() == two.duties(t, two.valves_for(t, x_set, x_pst, p_ch), 22.0).tolist()
+        assert one._s.tobytes() == two._s.tobytes() and one.clutch.mu == two.clutch.mu
+        opened += md.any()
+    assert 50 < opened < 350, opened  # both valve choices and closed valves were compared

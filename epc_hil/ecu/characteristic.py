@@ -59,21 +59,23 @@ class Characteristic:
     def __post_init__(self):
         # Per unit of the gas's p V^kappa: the pressure at each table point.
         object.__setattr__(self, "_per_c", (self.V_d + self.A * self.x) ** -self.kappa)
-        p_in, p_out = _band(self.F_net, self.A, self.mu, self.p_amb)
-        object.__setattr__(self, "_p_in", p_in)
-        object.__setattr__(self, "_p_out", p_out)
         # Load the compiled code now (milliseconds; seconds when it compiles), not at a
         # real-time run's first prediction.
         self.band(float(self.x[0]))
         self.rest(float(self.x[0]), self.p_amb)
         self.to_go(float(self.x[0]), self.p_amb, float(self.x[-1]))
+        self.holding(float(self.x[0]), self.p_amb)
+
+    @property
+    def table(self) -> tuple:
+        """What the compiled walks take of the calibration, in the order they take it."""
+        return self.x, self.F_net, self._per_c, self.A, self.V_d, self.mu, self.kappa, self.p_amb
 
     def to_go(self, x: float, p_ch: float, x_set: float) -> float:
         """How much the chamber pressure must still rise (> 0, to move out) or fall (< 0, to move
         in) before a piston at rest at ``x`` passes every point up to ``x_set`` with the valves
         closed; 0 if it already does."""
-        edge = self._p_out if x_set > x else self._p_in
-        return _to_go(x, p_ch, x_set, (self.V_d + self.A * x) ** -self.kappa, self.x, edge, self._per_c)
+        return _to_go(x, p_ch, x_set, *self.table)
 
     def band(self, x: float) -> tuple[float, float]:
         """(p_in, p_out): below p_in the piston at rest at ``x`` starts in, above p_out out."""
@@ -83,18 +85,16 @@ class Characteristic:
         """The calibration with the least friction coefficient, at least ``mu``, that holds a
         piston at rest at ``x`` with ``p_ch`` in the chamber: the piston seen standing there is
         the measurement that the nominal one is too low."""
-        F = float(np.interp(x, self.x, self.F_net))
-        gauge_force = (p_ch - self.p_amb) * self.A
-        if gauge_force <= 0:
-            return self
-        mu = max(self.mu, 1 - F / gauge_force, F / gauge_force - 1)
-        return self if mu == self.mu or mu > MU_MAX else replace(self, mu=mu)
+        return self.with_mu(_holding_mu(x, p_ch, self.x, self.F_net, self.A, self.mu, self.p_amb))
+
+    def with_mu(self, mu: float) -> "Characteristic":
+        """This calibration with friction coefficient ``mu``."""
+        return self if mu == self.mu else replace(self, mu=mu)
 
     def rest(self, x: float, p_ch: float) -> float:
         """Where a piston at ``x`` with ``p_ch`` in the chamber comes to rest with every valve
         closed (quasi-static: friction and the springs, not its inertia, stop it)."""
-        gas = p_ch * (self.V_d + self.A * x) ** self.kappa  # the adiabat's p V^kappa
-        return _rest(x, p_ch, gas, self.x, self.F_net, self._per_c, self.A, self.mu, self.p_amb)
+        return _rest(x, p_ch, *self.table)
 
 
 @jit
@@ -110,8 +110,20 @@ def _band_at(x, xs, F_net, A, mu, p_amb):
 
 
 @jit
-def _rest(x, p_ch, gas, xs, F_net, per_c, A, mu, p_amb):
-    """``Characteristic.rest`` along the table; ``gas`` is the adiabat's p V^kappa."""
+def _holding_mu(x, p_ch, xs, F_net, A, mu, p_amb):
+    """``Characteristic.holding``'s friction coefficient."""
+    F = np.interp(x, xs, F_net)
+    gauge_force = (p_ch - p_amb) * A
+    if gauge_force <= 0:
+        return mu
+    held = max(mu, 1 - F / gauge_force, F / gauge_force - 1)
+    return mu if held > MU_MAX else held
+
+
+@jit
+def _rest(x, p_ch, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+    """``Characteristic.rest`` along the table (``Characteristic.table``)."""
+    gas = p_ch * (V_d + A * x) ** kappa  # the adiabat's p V^kappa
     p_in, p_out = _band_at(x, xs, F_net, A, mu, p_amb)
     if p_in <= p_ch <= p_out:
         return x
@@ -145,16 +157,17 @@ def _crossing(x_before, x_at, f_before, f_at):
 
 
 @jit
-def _to_go(x, p_ch, x_set, per_c_x, xs, edge, per_c):
-    """``Characteristic.to_go`` along the table; ``per_c_x`` is the pressure per unit of
-    p V^kappa at ``x``, ``edge`` the band's edge of the direction."""
+def _to_go(x, p_ch, x_set, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+    """``Characteristic.to_go`` along the table (``Characteristic.table``)."""
+    per_c_x = (V_d + A * x) ** -kappa  # the pressure per unit of p V^kappa at x
     lo, hi = min(x, x_set), max(x, x_set)
     out = x_set > x
     found, best = False, 0.0
     for k in range(len(xs)):
         if lo <= xs[k] <= hi:
-            # The pressure at x whose adiabat meets the point's band edge there.
-            at_x = edge[k] / per_c[k] * per_c_x
+            p_in, p_out = _band(F_net[k], A, mu, p_amb)  # the point's band
+            # The pressure at x whose adiabat meets the band's edge of the direction there.
+            at_x = (p_out if out else p_in) / per_c[k] * per_c_x
             if not found or (at_x > best if out else at_x < best):
                 found, best = True, at_x
     if not found:

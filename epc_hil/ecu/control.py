@@ -22,12 +22,14 @@ it would move on (more friction than calibrated, an older actuator) shows that i
 the controller takes that friction from then on.
 """
 
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass, fields
 
 import numpy as np
 
-from epc_hil.ecu.characteristic import Characteristic
+from epc_hil.ecu import characteristic
+from epc_hil.ecu.characteristic import Characteristic, _band_at, _holding_mu, _rest, _to_go
 from epc_hil.errors import ConfigError
+from epc_hil.jit import jit, key_caches_on
 from epc_hil.plant.state import VALVES
 
 SL, BL, SE, BE = (VALVES.index(v) for v in ("sl", "bl", "se", "be"))
@@ -69,26 +71,70 @@ class ControlParams:
             raise ConfigError("t_lead, t_peak and t_breakaway must be >= 0, tau_v > 0")
 
 
+# Where the compiled period step finds ControlParams' fields in its array of them (``astuple``).
+_FIELDS = [f.name for f in fields(ControlParams)]
+(BAND_STOP, BAND_START, BAND_BIG, BAND_BRAKE, BAND_BIG_OFF, T_LEAD, T_FLOW, DP_FINE, DP_BIG, V_STILL, T_BREAKAWAY,
+ MD_PEAK, T_PEAK, MD_HOLD) = (_FIELDS.index(name) for name in (
+    "band_stop", "band_start", "band_big", "band_brake", "band_big_off", "t_lead", "t_flow", "dp_fine", "dp_big",
+    "v_still", "t_breakaway", "md_peak", "t_peak", "md_hold"))
+# The tracker's state between periods, one array that the compiled period step updates in place
+# (NaN: none yet): the previous call's (t, x_set), the set-point's speed, whether the piston is
+# moving, since when it stands still with a valve open, the latched big valve's direction, whether
+# it was opened at rest, when a valve was last open, the last prediction, when each open valve opened.
+SET_T, SET_X, V_SET, MOVING, STILL_SINCE, BIG, BIG_AT_REST, LAST_OPEN, AHEAD, OPENED_AT = range(10)
+N_STATE = OPENED_AT + len(VALVES)
+_NO_CLUTCH = (np.empty(0), np.empty(0), np.empty(0), 0.0, 0.0, 0.0, 0.0, 0.0)  # ``Characteristic.table`` of none
+
+
 class PositionController:
-    """Chooses the open valves from the position error and drives them with peak-and-hold PWM."""
+    """Chooses the open valves from the position error and drives them with peak-and-hold PWM.
+
+    Each period's decision is compiled (numba): the valve choice, the prediction and the duties
+    in one call over the state array, with the characteristic's walks inlined.
+    """
 
     def __init__(self, params: ControlParams = ControlParams(), clutch: Characteristic | None = None):
         self.params = params
+        self._p = np.array(astuple(params), dtype=float)
         self.clutch = clutch
         self._p_prev: float | None = None
         self._tp_prev = 0.0
         self.dp_est = 0.0  # Pa/s: the chamber pressure's rate
-        self._last_open = -np.inf  # when a valve was last commanded open
         self._x_prev: float | None = None
         self._t_prev = 0.0
         self.v_est = 0.0
-        self._moving = False
-        self._big = 0  # direction (+1 out, -1 in) whose big valve is open for the error, or 0
-        self._big_at_rest = False  # it was opened for the pressure to go, the piston at rest
-        self._set_prev: tuple[float, float] | None = None  # (t, x_set) of the previous call
-        self.v_set = 0.0  # how fast the set-point moves
-        self._still_since: float | None = None  # a valve is open but the piston does not move
-        self._opened_at: list[float | None] = [None] * len(VALVES)  # when each open valve was opened
+        self._s = np.full(N_STATE, np.nan)
+        self._s[[V_SET, MOVING, BIG, BIG_AT_REST]] = 0.0
+        self._s[LAST_OPEN] = -np.inf
+        self._open = np.zeros(len(VALVES), dtype=bool)  # the compiled step's choice, before its duties
+        # Load the compiled code now, on a scratch state, not at a real-time run's first period.
+        _command(self._s.copy(), self._p, self._open.copy(), np.zeros(len(VALVES)), 0.0, 0.0, 0.0, np.nan,
+                 U_NOMINAL, 0.0, 0.0, *self._table)
+        _duties(self._s.copy(), self._p, np.zeros(len(VALVES)), 0.0, self._open, U_NOMINAL)
+
+    @property
+    def clutch(self) -> Characteristic | None:
+        return self._clutch
+
+    @clutch.setter
+    def clutch(self, clutch: Characteristic | None) -> None:
+        self._clutch = clutch
+        self._table = _NO_CLUTCH if clutch is None else clutch.table
+
+    def _take_mu(self, mu: float) -> None:
+        """The friction coefficient the compiled step found (``Characteristic.holding``)."""
+        if self._clutch is not None and mu != self._clutch.mu:
+            self.clutch = self._clutch.with_mu(mu)
+
+    @property
+    def v_set(self) -> float:
+        """How fast the set-point moves."""
+        return float(self._s[V_SET])
+
+    @property
+    def x_ahead(self) -> float:
+        """The last prediction of where the piston is headed (``ahead``); NaN before one."""
+        return float(self._s[AHEAD])
 
     def observe(self, t: float, x_pst: float) -> None:
         """Take a fresh position sample: it updates the velocity estimate."""
@@ -108,108 +154,154 @@ class PositionController:
 
     def valves_for(self, t: float, x_set: float, x_pst: float, p_ch: float | None = None) -> np.ndarray:
         """Which valves to open at ``t`` (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
-        p = self.params
-        if self._set_prev is not None and t > self._set_prev[0]:
-            self.v_set = (x_set - self._set_prev[1]) / (t - self._set_prev[0])
-        self._set_prev = (t, x_set)
-        error = x_set - self.ahead(t, x_pst, p_ch)
-        band = p.band_stop if self._moving else p.band_start
-        if abs(self.v_set) >= p.v_still and self.v_set * error > 0:
-            # Behind a set-point that moves on away from it: stopping inside the band would
-            # only have it fall behind again, so the piston would advance in stops and starts
-            # and the small valve would switch as often as the big one.
-            band = 0.0
-        elif abs(self.v_est) >= p.v_still and self.v_est * error < 0:
-            # Headed past the set-point: the valves close, and the other direction's open only
-            # for an overshoot worth braking (venting early on the clutch's falling branch),
-            # not for the prediction's own error.
-            band = max(band, p.band_brake)
         open_ = np.zeros(len(VALVES), dtype=bool)
-        self._moving = abs(error) > band
-        if not self._moving or abs(self.v_est) >= p.v_still:
-            self._still_since = None
-        elif self._still_since is None:
-            self._still_since = t
-        # The big valve has its own hysteresis: where the set-point moves faster than the small
-        # valve alone can follow (the engage ramp), a single threshold would open and close it
-        # each time the lag crosses band_big, in bursts of a few periods. Kept open until the
-        # piston has nearly caught up, it switches a few times per ramp, each a longer stretch.
-        # A reversal starts from band_big again: the latch belongs to one direction.
-        direction = 1 if error > 0 else -1
-        if self.clutch is not None and p_ch is not None and abs(self.v_est) < p.v_still:
-            # A piston at rest moves only once the pressure has crossed the friction band: with
-            # the characteristic the big valve is for a long way to go in pressure, not in
-            # position (at the band's edge on the falling branch, one period of it would carry
-            # the piston millimetres past a set-point a millimetre away).
-            far = abs(self.clutch.to_go(x_pst, p_ch, x_set)) > p.dp_big
-            self._big, self._big_at_rest = (direction if self._moving and far else 0), True
-        else:
-            # A moving piston: by the position error. Opened at rest, the big valve is not latched.
-            latched = self._big == direction and not self._big_at_rest
-            big_band = p.band_big_off if latched else p.band_big
-            self._big, self._big_at_rest = (direction if self._moving and abs(error) > big_band else 0), False
-        if self._moving:
-            small, big = (SL, BL) if error > 0 else (SE, BE)  # IC1: one direction only
-            breakaway = (self._still_since is not None and t - self._still_since >= p.t_breakaway
-                         and self._far_from_breaking_away(x_pst, p_ch, direction))
-            open_[small] = True
-            open_[big] = self._big != 0 or breakaway
+        self._take_mu(_valves_for(self._s, self._p, open_, t, x_set, x_pst, _nan_if_none(p_ch),
+                                  self.v_est, self.dp_est, *self._table))
         return open_
 
-    def _far_from_breaking_away(self, x_pst: float, p_ch: float | None, direction: int) -> bool:
-        """Whether the chamber pressure has far to go before friction lets the piston go in
-        ``direction`` (always, without the characteristic): on the falling branch, where a
-        little air moves the piston far, the last of it goes through the small valve."""
-        if self.clutch is None or p_ch is None:
-            return True
-        p_in, p_out = self.clutch.band(x_pst)
-        return (p_out - p_ch if direction > 0 else p_ch - p_in) > self.params.dp_fine
-
     def ahead(self, t: float, x_pst: float, p_ch: float | None = None) -> float:
-        """Where the piston is headed. Without the clutch's characteristic: the position
-        predicted ``t_lead`` ahead. With it and the chamber pressure: where the piston comes to
-        rest once the valves have closed, with the air that still flows in while they close
-        (``t_flow`` after the last open command, at the rate the pressure changes less what the
-        piston's motion accounts for, eq. 30)."""
-        c = self.clutch
-        x_lead = x_pst + self.v_est * self.params.t_lead
-        if c is None or p_ch is None:
-            return x_lead
-        flow_rate = self.dp_est + c.kappa * p_ch * c.A * self.v_est / (c.V_d + c.A * x_pst)
-        since_open = t - self._last_open
-        still_flowing = max(0.0, self.params.t_flow - since_open)
-        x_rest = c.rest(x_pst, p_ch + flow_rate * still_flowing)
-        if (x_rest != x_pst and abs(self.v_est) < self.params.v_still
-                and since_open >= self.params.t_flow + self.params.t_breakaway
-                and c.x[0] < x_pst < c.x[-1]):
-            # The air stopped flowing t_breakaway ago and the piston stays off its stops, short
-            # of the rest the calibration predicts: friction holds it here. Left as it is, the
-            # prediction would keep every valve closed for good.
-            self.clutch = c = c.holding(x_pst, p_ch)
-            x_rest = x_pst
-        return x_lead if x_rest == x_pst else x_rest
+        """Where the piston is headed (``_ahead``)."""
+        x_ahead, mu = _ahead(self._s, self._p, t, x_pst, _nan_if_none(p_ch), self.v_est, self.dp_est, *self._table)
+        self._take_mu(mu)
+        return x_ahead
 
     def duties(self, t: float, open_: np.ndarray, U_sup: float = U_NOMINAL) -> np.ndarray:
         """Peak-and-hold duties for the valves in ``open_``; closed valves get 0."""
-        p = self.params
-        md_hold = min(p.md_peak, p.md_hold * U_NOMINAL / max(U_sup, 1.0))
-        md = [0.0] * len(VALVES)
-        # Four valves: a loop over Python scalars costs less than the array expressions would.
-        for k, is_open in enumerate(open_.tolist()):
-            if not is_open:
-                self._opened_at[k] = None
-                continue
-            if self._opened_at[k] is None:
-                self._opened_at[k] = t
-            md[k] = p.md_peak if t - self._opened_at[k] < p.t_peak else md_hold
-            self._last_open = t
-        return np.array(md)
+        md = np.zeros(len(VALVES))
+        _duties(self._s, self._p, md, t, np.asarray(open_, dtype=bool), U_sup)
+        return md
+
+    def command(self, t: float, x_set: float, x_pst: float, p_ch: float | None = None,
+                U_sup: float = U_NOMINAL) -> np.ndarray:
+        """The duties of ``valves_for`` at ``t``, in one compiled call."""
+        md = np.zeros(len(VALVES))
+        self._take_mu(_command(self._s, self._p, self._open, md, t, x_set, x_pst, _nan_if_none(p_ch), U_sup,
+                               self.v_est, self.dp_est, *self._table))
+        return md
 
     def release(self) -> np.ndarray:
         """Close every valve and forget the motion state; returns the all-zero duties."""
-        self._opened_at = [None] * len(VALVES)
-        self._moving = False
-        self._big = 0
-        self._set_prev, self.v_set = None, 0.0
-        self._still_since = None
+        s = self._s
+        s[OPENED_AT:] = np.nan
+        s[MOVING] = s[BIG] = s[V_SET] = 0.0
+        s[SET_T] = s[SET_X] = s[STILL_SINCE] = np.nan
         return np.zeros(len(VALVES))
+
+
+def _nan_if_none(p_ch: float | None) -> float:
+    return np.nan if p_ch is None else p_ch
+
+
+@jit
+def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+    """(where the piston is headed, friction coefficient). Without the clutch's characteristic
+    (an empty table): the position predicted ``t_lead`` ahead. With it and the chamber pressure
+    (not NaN): where the piston comes to rest once the valves have closed, with the air that
+    still flows in while they close (``t_flow`` after the last open command, at the rate the
+    pressure changes less what the piston's motion accounts for, eq. 30)."""
+    x_lead = x_pst + v_est * p[T_LEAD]
+    x_ahead = x_lead
+    if len(xs) > 0 and p_ch == p_ch:
+        flow_rate = dp_est + kappa * p_ch * A * v_est / (V_d + A * x_pst)
+        since_open = t - s[LAST_OPEN]
+        still_flowing = max(0.0, p[T_FLOW] - since_open)
+        x_rest = _rest(x_pst, p_ch + flow_rate * still_flowing, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
+        if (x_rest != x_pst and abs(v_est) < p[V_STILL]
+                and since_open >= p[T_FLOW] + p[T_BREAKAWAY]
+                and xs[0] < x_pst < xs[-1]):
+            # The air stopped flowing t_breakaway ago and the piston stays off its stops, short
+            # of the rest the calibration predicts: friction holds it here. Left as it is, the
+            # prediction would keep every valve closed for good.
+            mu = _holding_mu(x_pst, p_ch, xs, F_net, A, mu, p_amb)
+            x_rest = x_pst
+        if x_rest != x_pst:
+            x_ahead = x_rest
+    s[AHEAD] = x_ahead
+    return x_ahead, mu
+
+
+@jit
+def _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+    """``PositionController.valves_for`` into ``open_``; returns the friction coefficient."""
+    if s[SET_T] == s[SET_T] and t > s[SET_T]:
+        s[V_SET] = (x_set - s[SET_X]) / (t - s[SET_T])
+    s[SET_T], s[SET_X] = t, x_set
+    x_ahead, mu = _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
+    error = x_set - x_ahead
+    band = p[BAND_STOP] if s[MOVING] != 0 else p[BAND_START]
+    v_set = s[V_SET]
+    if abs(v_set) >= p[V_STILL] and v_set * error > 0:
+        # Behind a set-point that moves on away from it: stopping inside the band would
+        # only have it fall behind again, so the piston would advance in stops and starts
+        # and the small valve would switch as often as the big one.
+        band = 0.0
+    elif abs(v_est) >= p[V_STILL] and v_est * error < 0:
+        # Headed past the set-point: the valves close, and the other direction's open only
+        # for an overshoot worth braking (venting early on the clutch's falling branch),
+        # not for the prediction's own error.
+        band = max(band, p[BAND_BRAKE])
+    open_[:] = False
+    moving = abs(error) > band
+    s[MOVING] = moving
+    if not moving or abs(v_est) >= p[V_STILL]:
+        s[STILL_SINCE] = np.nan
+    elif s[STILL_SINCE] != s[STILL_SINCE]:
+        s[STILL_SINCE] = t
+    # The big valve has its own hysteresis: where the set-point moves faster than the small
+    # valve alone can follow (the engage ramp), a single threshold would open and close it
+    # each time the lag crosses band_big, in bursts of a few periods. Kept open until the
+    # piston has nearly caught up, it switches a few times per ramp, each a longer stretch.
+    # A reversal starts from band_big again: the latch belongs to one direction.
+    direction = 1 if error > 0 else -1
+    with_clutch = len(xs) > 0 and p_ch == p_ch
+    if with_clutch and abs(v_est) < p[V_STILL]:
+        # A piston at rest moves only once the pressure has crossed the friction band: with
+        # the characteristic the big valve is for a long way to go in pressure, not in
+        # position (at the band's edge on the falling branch, one period of it would carry
+        # the piston millimetres past a set-point a millimetre away).
+        far = abs(_to_go(x_pst, p_ch, x_set, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)) > p[DP_BIG]
+        s[BIG], s[BIG_AT_REST] = (direction if moving and far else 0), 1.0
+    else:
+        # A moving piston: by the position error. Opened at rest, the big valve is not latched.
+        latched = s[BIG] == direction and s[BIG_AT_REST] == 0
+        big_band = p[BAND_BIG_OFF] if latched else p[BAND_BIG]
+        s[BIG], s[BIG_AT_REST] = (direction if moving and abs(error) > big_band else 0), 0.0
+    if moving:
+        small, big = (SL, BL) if error > 0 else (SE, BE)  # IC1: one direction only
+        # Standing still with a valve open brings the big one in, unless the chamber pressure
+        # is close to where friction lets go in the direction: on the falling branch, where a
+        # little air moves the piston far, the last of it goes through the small valve.
+        breakaway = s[STILL_SINCE] == s[STILL_SINCE] and t - s[STILL_SINCE] >= p[T_BREAKAWAY]
+        if breakaway and with_clutch:
+            p_in, p_out = _band_at(x_pst, xs, F_net, A, mu, p_amb)
+            breakaway = (p_out - p_ch if direction > 0 else p_ch - p_in) > p[DP_FINE]
+        open_[small] = True
+        open_[big] = s[BIG] != 0 or breakaway
+    return mu
+
+
+@jit
+def _duties(s, p, md, t, open_, U_sup):
+    """``PositionController.duties`` into ``md``."""
+    md_hold = min(p[MD_PEAK], p[MD_HOLD] * U_NOMINAL / max(U_sup, 1.0))
+    for k in range(len(open_)):
+        if not open_[k]:
+            s[OPENED_AT + k] = np.nan
+            md[k] = 0.0
+            continue
+        if s[OPENED_AT + k] != s[OPENED_AT + k]:
+            s[OPENED_AT + k] = t
+        md[k] = p[MD_PEAK] if t - s[OPENED_AT + k] < p[T_PEAK] else md_hold
+        s[LAST_OPEN] = t
+
+
+@jit
+def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa,
+             p_amb):
+    """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``."""
+    mu = _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
+    _duties(s, p, md, t, open_, U_sup)
+    return mu
+
+
+key_caches_on(globals(), characteristic)

@@ -106,8 +106,7 @@ class ClutchEcu:
             self.x_set = x_set
         if self.x_set is None:
             return self.tracker.release()
-        open_ = self.tracker.valves_for(t, self.x_set, x_pst, p_ch)
-        return self.tracker.duties(t, open_, self._U_sup())
+        return self.tracker.command(t, self.x_set, x_pst, p_ch, self._U_sup())
 
     def _U_sup(self) -> float:
         return self.seen.get("U_sup", U_SUP_NOMINAL)
