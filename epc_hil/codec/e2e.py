@@ -228,21 +228,22 @@ class Check:
         """The outcome of a frame of the right length that arrived at ``t``."""
         if self.legacy:
             # The check runs for this frame and, as a receiver calling E2E_PxxCheck every cycle
-            # would have, once for each cycle that brought no frame before it.
+            # would have, once for each cycle that brought no frame before it (rounded): every
+            # run widens the allowed jump by one, every run without new data counts.
             missed = 0
             if self.cycle and self.t_run is not None:
-                missed = max(int((t - self.t_run) / self.cycle - 0.5), 0)  # cycles between, rounded
+                gap = (t - self.t_run) / self.cycle - 0.5
+                if gap >= 1.0:
+                    missed = int(gap)
             self.t_run = t
-            self.elapse(missed + 1)
+            # Saturated at the cap with conditionals: min() costs more, and this runs per frame.
+            max_delta, no_new = self.max_delta + missed + 1, self.no_new + missed
+            self.max_delta = max_delta if max_delta < _P01_P02_COUNTER_CAP else _P01_P02_COUNTER_CAP
+            self.no_new = no_new if no_new < _P01_P02_COUNTER_CAP else _P01_P02_COUNTER_CAP
         if not self.valid(payload):
             return CRC_ERROR
         k, bit, mask = self.counter_at
         return self.judge((payload[k] >> bit) & mask)
-
-    def elapse(self, runs: int) -> None:
-        """``runs`` runs of the check: one with this frame, the others without new data."""
-        self.max_delta = min(self.max_delta + runs, _P01_P02_COUNTER_CAP)
-        self.no_new = min(self.no_new + runs - 1, _P01_P02_COUNTER_CAP)
 
     def judge(self, counter: int) -> str:
         """The outcome of a frame whose CRC passed and that carries ``counter``."""
