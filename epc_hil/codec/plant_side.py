@@ -40,17 +40,18 @@ class PlantCodec(Node):
         own = m.addresses.get(self.sender)
         self.receiver = Receiver(m, m.inputs + m.control, own)
         self.transmitter = Transmitter(m, m.signals + m.status, seed)
-        # Per received message, worked out once: where each of its values goes (an index of
-        # the duties or -1), and where its control request and event id lie among them (or -1).
+        # Per received message, worked out once: which of its values are duties, as (value's
+        # position, index of the duties) pairs (None if it carries none), the other command
+        # messages, and where its control request and event id lie among its values (or -1).
+        duties = {name: tuple((k, INPUT_NAMES.index(b.name)) for k, b in enumerate(box.bindings) if b in m.inputs)
+                  for name, box in self.receiver.inboxes.items()}
+        self._command_boxes = tuple(box for name, box in self.receiver.inboxes.items() if duties[name])
         self._routes = {}
         for name, box in self.receiver.inboxes.items():
             names = [b.name for b in box.bindings]
-            slots = tuple(INPUT_NAMES.index(b.name) if b in m.inputs else -1 for b in box.bindings)
-            self._routes[name] = (slots if max(slots) >= 0 else None,
+            self._routes[name] = (duties[name] or None, tuple(b for b in self._command_boxes if b is not box),
                                   names.index("request") if "request" in names else -1,
                                   names.index("event_id") if "event_id" in names else -1)
-        self._command_boxes = tuple(box for box in self.receiver.inboxes.values()
-                                    if self._routes[box.message.name][0] is not None)
         # Per message: the signal indices it carries, or the status names (the loader made
         # sure a message carries one kind only).
         self._sources = {}
@@ -63,6 +64,7 @@ class PlantCodec(Node):
         # The duties handed out by ``command``: a new vector for each command applied, never
         # written after, so that both callers of a period may hold it without a copy.
         self._u = self._off = np.zeros(N_INPUTS)
+        self._duties = [0.0] * N_INPUTS  # ``_u`` as a list, to build the next one from
         self._t_valid: float | None = None  # arrival of the oldest of the command messages' newest frames
         self._timed_out = True
         self.timeouts = 0
@@ -87,15 +89,19 @@ class PlantCodec(Node):
         if result is None:
             return
         box, values = result
-        slots, k_request, k_event = self._routes[box.message.name]
-        if slots is not None:
-            u = self._u.copy()
-            for slot, value in zip(slots, values):
-                if slot >= 0:
-                    u[slot] = value
-            self._u = u
-            arrivals = [b.t_last for b in self._command_boxes]
-            self._t_valid = None if None in arrivals else min(arrivals)
+        to_duties, others, k_request, k_event = self._routes[box.message.name]
+        if to_duties is not None:
+            duties = self._duties.copy()  # plain floats: numpy's item writes cost more than one array
+            for k, slot in to_duties:
+                duties[slot] = values[k]
+            self._duties, self._u = duties, np.array(duties)
+            t_valid = t  # the command is as old as the oldest of its messages' newest frames
+            for other in others:
+                if other.t_last is None:
+                    t_valid = None
+                    break
+                t_valid = min(t_valid, other.t_last)
+            self._t_valid = t_valid
         if k_request >= 0:
             request = self._requests.get(round(values[k_request]), str(round(values[k_request])))
             if request != "None":
@@ -204,7 +210,7 @@ class PlantCodec(Node):
 
         Frame counts, timeout events and the bus-fault settings are kept: they belong to the run.
         """
-        self._u, self._t_valid = self._off, None
+        self._u, self._duties, self._t_valid = self._off, [0.0] * N_INPUTS, None
         self._timed_out = True
         self.receiver.reset()
         self.transmitter.reset()
