@@ -20,7 +20,7 @@ The receive side is AUTOSAR's check state machine (``Check``), per message.
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cached_property, partial
 
 import e2e as autosar
 
@@ -95,9 +95,31 @@ class Protection(ABC):
         k = lay.counter_byte
         payload[k] = (payload[k] & ~mask) | ((counter << lay.counter_bit) & mask)
 
-    @abstractmethod
+    @property
+    def counter_mask(self) -> int:
+        """The counter's bits in the payload read as one little-endian integer."""
+        lay = self.layout
+        return ((1 << lay.counter_bits) - 1) << (8 * lay.counter_byte + lay.counter_bit)
+
+    @cached_property
+    def counter_words(self) -> tuple[int, ...]:
+        """By counter value: the bits (in ``counter_mask``) a payload carries for ``close`` to
+        seal it with that counter. A transmitter puts them in as it packs the payload."""
+        lay = self.layout
+        return tuple(self._written(c) << (8 * lay.counter_byte + lay.counter_bit) for c in range(self.modulus))
+
     def seal(self, payload: bytearray, counter: int) -> None:
         """Write ``counter`` (0 .. modulus - 1) and then the CRC into ``payload`` in place."""
+        self.write_counter(payload, self._written(counter))
+        self.close(payload)
+
+    @abstractmethod
+    def _written(self, counter: int) -> int:
+        """The counter value that ``close`` turns into ``counter``."""
+
+    @abstractmethod
+    def close(self, payload: bytearray) -> None:
+        """Seal a payload whose counter bits hold ``counter_words[c]``: with counter c, and its CRC."""
 
     @abstractmethod
     def valid(self, payload: bytes | bytearray) -> bool:
@@ -134,10 +156,12 @@ class Standard(Protection):
         object.__setattr__(self, "_protect", protect)
         object.__setattr__(self, "_check", check)
 
-    def seal(self, payload, counter):
+    def _written(self, counter):
         # The counter goes in one behind, and the library's protect moves it on by one as it
         # seals: increment_counter=False, a keyword, would cost more than the seal.
-        self.write_counter(payload, (counter - 1) % self.modulus)
+        return (counter - 1) % self.modulus
+
+    def close(self, payload):
         self._protect(payload, self.data_id)
 
     def valid(self, payload):
@@ -192,8 +216,10 @@ class Custom(Protection):
             crc = table[crc ^ byte]
         return crc ^ self.crc.xorout
 
-    def seal(self, payload, counter):
-        self.write_counter(payload, counter)
+    def _written(self, counter):
+        return counter
+
+    def close(self, payload):
         payload[self.layout.crc_byte] = self.crc_of(payload)
 
     def valid(self, payload):

@@ -166,14 +166,21 @@ class Outbox:
         self.bindings = bindings
         self.big_endian = any(f.big_endian for f in message.fields)
         # x = si * gain + bias must lie in [lo - 1/2, hi + 1/2) to round into [lo, hi] raw counts.
-        self.plan = tuple((b.gain, b.bias, b.raw_lo - 0.5, b.raw_hi + 0.5, b.raw_lo,
-                           b.raw_hi, b.field.big_endian, b.field.shift, b.field.mask, b.noise, b.quantum, b.name)
-                          for b in bindings)
-        # Unmapped signals send their initial value; counter and CRC bits are overwritten on sealing.
+        self.plan = tuple((b.gain, b.bias, b.raw_lo - 0.5, b.raw_hi + 0.5, b.raw_lo, b.raw_hi,
+                           b.field.big_endian, b.field.shift, b.field.mask, b.name) for b in bindings)
+        # The sensor's noise and step, for a message that has any (most have none).
+        self.shape = tuple((b.noise, b.quantum) for b in bindings) if any(b.noise or b.quantum for b in bindings) \
+            else None
+        # Unmapped signals send their initial value; the counter's bits are left clear for its
+        # ``counter_words``, the CRC's are overwritten on sealing.
         mapped = {b.field.name for b in bindings}
         unmapped = [f for f in message.fields if f.name not in mapped]
         self.base_le = sum(f.place(f.raw_initial) for f in unmapped if not f.big_endian)
         self.base_be = sum(f.place(f.raw_initial) for f in unmapped if f.big_endian)
+        if message.e2e is not None:
+            mask = message.e2e.counter_mask
+            self.base_le &= ~mask
+            self.base_be &= ~int.from_bytes(mask.to_bytes(message.length, "little"), "big")
         self.settings = TxSettings()
         self.counter = -1  # the alive counter last sent; the first frame carries 0
         self.slot: int | None = None  # index of the cycle slot last served
@@ -276,18 +283,26 @@ class Transmitter:
         self._noise_at += 1
         return self._noise[self._noise_at - 1]
 
+    def _sensed(self, shape, values) -> list[float]:
+        """The values as the sensors give them: noise added, then rounded to the sensor's step."""
+        sensed = []
+        for (noise, quantum), value in zip(shape, values):
+            if noise:
+                value += noise * self._gauss()
+            if quantum:
+                value = round(value / quantum) * quantum
+            sensed.append(value)
+        return sensed
+
     def encode(self, box: Outbox, values, t: float) -> can.Message | None:
         """The frame carrying SI ``values`` (``box.bindings`` order), or None if sending is off."""
         settings = box.settings
         if not settings.enabled:
             return None
+        if box.shape is not None:
+            values = self._sensed(box.shape, values)
         le, be = box.base_le, box.base_be
-        for plan, value in zip(box.plan, values):
-            gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, noise, quantum, name = plan
-            if noise:
-                value += noise * self._gauss()
-            if quantum:
-                value = round(value / quantum) * quantum
+        for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, name), value in zip(box.plan, values):
             x = value * gain + bias
             if not lo_edge <= x < hi_edge:
                 if x != x:
@@ -299,12 +314,14 @@ class Transmitter:
                 be |= raw
             else:
                 le |= raw
+        e2e = box.message.e2e
+        if e2e is not None:  # the counter goes in with the signals, the CRC once the bytes are there
+            box.counter = (box.counter + _COUNTER_STEP[settings.counter]) % e2e.modulus
+            le |= e2e.counter_words[box.counter]
         length = box.message.length
         payload = join(le, be, length) if box.big_endian else bytearray(le.to_bytes(length, "little"))
-        e2e = box.message.e2e
         if e2e is not None:
-            box.counter = (box.counter + _COUNTER_STEP[settings.counter]) % e2e.modulus
-            e2e.seal(payload, box.counter)
+            e2e.close(payload)
             if settings.corrupt_crc:
                 payload[e2e.crc_byte] ^= 0xFF
         self.sent += 1
