@@ -247,14 +247,18 @@ class Emulator:
 
     def step(self, advance: bool = True) -> None:
         """One period, in the calling thread."""
-        self._use_clock("virtual")
-        if self._thread is not None:
-            raise RuntimeError("the emulator runs in its own thread: use requests, not step()")
+        self._lockstep()
         try:
             self.loop.step(advance)
         except SimulationError as exc:
             self.loop.ended_by(exc)
             raise
+
+    def _lockstep(self) -> None:
+        """Ready for periods in the calling thread: on the virtual clock unless one was chosen."""
+        self._use_clock("virtual")
+        if self._thread is not None:
+            raise RuntimeError("the emulator runs in its own thread: use requests, not step()")
 
     def run_for(self, seconds: float, each_period: Callable[["Emulator"], None] | None = None) -> None:
         """``seconds`` of simulated time, period by period; ``each_period(emulator)`` runs
@@ -278,11 +282,17 @@ class Emulator:
             node = self.reference_ecu = self._reference_ecu()
         every = 1 if node is None else max(1, round(node.period / self.period))
         n = scenario.periods
+        # On a bus, simulated time stands still while the actuator claims its address: the
+        # run goes on until the plant has covered the scenario (bounded, for a node that
+        # never gets on the network).
+        boot = 0 if self.loop.j1939 is None or self.channel is None else round(BOOT_BOUND / self.period)
+        # Offline runs end on the last boundary; closed-loop runs complete its period.
+        complete_last = node is not None or bool(boot)
+        # What ``step`` checks every period holds for the whole run: checked once, and the
+        # loop stepped directly.
+        self._lockstep()
+        step = self.loop.step
         try:
-            # On a bus, simulated time stands still while the actuator claims its address: the
-            # run goes on until the plant has covered the scenario (bounded, for a node that
-            # never gets on the network).
-            boot = 0 if self.loop.j1939 is None or self.channel is None else round(BOOT_BOUND / self.period)
             for k in range(n + 1 + boot):
                 if boot and self.t >= scenario.duration + 0.5 * self.period:
                     break
@@ -290,9 +300,9 @@ class Emulator:
                     node.tick(self.t)
                 if each_period is not None:
                     each_period(self)
-                # Offline runs end on the last boundary; closed-loop runs complete its period.
-                self.step(advance=k < n or node is not None or bool(boot))
+                step(k < n or complete_last)
         except SimulationError as exc:
+            self.loop.ended_by(exc)
             self._error = str(exc)
         return self.outcome()
 
