@@ -29,6 +29,7 @@ from epc_hil.solver.base import Stepper
 
 # Run states by the names of the status frame's value table.
 RUNNING, PAUSED, STOPPED, FAULT = "Running", "Paused", "Stopped", "Fault"
+_perf = time.perf_counter
 RTF_WINDOW = 0.1  # s of the loop's clock over which the status frame's real-time factor is taken
 DRAIN_SHARE = 0.5  # of the period, at most, spent reading frames on the real-time clock
 
@@ -94,42 +95,48 @@ class PeriodLoop:
     def step(self, advance: bool = True) -> None:
         """One period; ``advance=False`` ends a run at this boundary: everything but the plant's
         advance to the next one."""
-        lateness = self.clock.wait()
-        started = time.perf_counter()
+        clock, j1939, components = self.clock, self.j1939, self.components
+        lateness = clock.wait()
+        started = _perf()
         # The bus lives on the clock's boundaries, which go on while the plant is paused; the
         # plant and the scenario live on simulated time.
-        t_bus, t = self.clock.deadline, self.stepper.t
-        components = self.components
+        t_bus, t = clock.deadline, self.stepper.t
         # Each frame is timed from its arrival, so that a backlog cannot keep an old command
         # alive past the command timeout. On the real-time clock reading stops after half a
         # period: a flood then waits in the receive queue instead of stretching the period,
         # and with it the time to the fail-safe.
-        until = started + DRAIN_SHARE * self.period if self.clock.realtime else None
-        j1939 = self.j1939
-        for msg, t_rx in self.link.drain(t_bus, self.clock.arrival(), until):
+        until = started + DRAIN_SHARE * self.period if clock.realtime else None
+        for msg, t_rx in self.link.drain(t_bus, clock.arrival(), until):
             if j1939 is None or not j1939.receive(msg, t_bus):
                 for component in components:
                     if component.receive(msg, t_bus):
                         break
                 else:
                     self.codec.receive(msg, t_rx)
-            self._log(msg, is_rx=True)
+            if self.frame_log is not None:
+                self._log(msg, is_rx=True)
         if self._requests:
             self._serve_requests()
         for component in components:
             component.boundary(self, t)
-        self._obey(t)
-        self.u, self.timed_out = self.codec.command(t_bus)
+        if requests := self.codec.pop_requests():  # as good as never
+            self._obey(t, requests)
+        # What a request or a component may have replaced is read after them.
+        scenario, d = self.scenario, self.d
+        u, self.timed_out = self.codec.command(t_bus)
+        self.u = u
         # While the J1939 node boots and claims its address, the plant and the scenario wait:
         # simulated time starts when the actuator is on the network (docs/runtime.md).
         booting = j1939 is not None and j1939.booting(t_bus)
-        if self.scenario is not None and not booting:
-            self.scenario.step(t, self.d, self.u)
-        signals = self.plant_signals = self.stepper.signals(self.u, self.d)
-        if self.scenario is not None and not booting:
-            signals = self.scenario.sense(t, signals)
+        live = scenario is not None and not booting
+        if live:
+            scenario.step(t, d, u)
+        signals = self.plant_signals = self.stepper.signals(u, d)
+        if live:
+            signals = scenario.sense(t, signals)
         self.signals = signals
-        self._measure_rtf()
+        if (now := clock.now()) - self._rtf_mark[0] >= RTF_WINDOW:
+            self._measure_rtf(now)
         sending = j1939 is None or j1939.may_transmit(t_bus)
         if sending and not self._sending:
             self.codec.start(t_bus)
@@ -139,19 +146,20 @@ class PeriodLoop:
             frames += self.codec.frames_asked(asked, t_bus, signals, self.status, frames)
         for component in components:
             frames += component.frames_due(t_bus)
-        if self.scenario is not None:
-            frames = self.scenario.transmit(t, frames)
+        if scenario is not None:
+            frames = scenario.transmit(t, frames)
         if j1939 is not None:
             frames = self._network(t_bus) + frames
-        self._send(t_bus, frames)
+        if frames:
+            self._send(t_bus, frames)
         if self.trace is not None:
-            self.trace.sample(t, self.stepper.x, self.u, self.d)
+            self.trace.sample(t, self.stepper.x, u, d)
         if advance and not self.paused and not booting:
-            self.stepper.advance(self.u, self.d, self.period)
-        execution = time.perf_counter() - started
+            self.stepper.advance(u, d, self.period)
+        execution = _perf() - started
         self.execution.add(execution)
         self.lateness.add(lateness)
-        self.clock.done()
+        clock.done()
         self.cycles += 1
         self.last_timing = (lateness, execution)
         for observe in self.observers:
@@ -190,9 +198,9 @@ class PeriodLoop:
         if self.j1939 is not None:
             self.j1939.power_cycle(self.clock.deadline)
 
-    def _obey(self, t: float) -> None:
-        """The test host's control frame: run, pause, reset (a power cycle), scenario event."""
-        for req in self.codec.pop_requests():
+    def _obey(self, t: float, requests) -> None:
+        """The test host's control frames: run, pause, reset (a power cycle), scenario event."""
+        for req in requests:
             if req.request == "Run":
                 self.resume()
             elif req.request == "Pause":
@@ -216,13 +224,13 @@ class PeriodLoop:
     def _send(self, t_bus: float, frames) -> None:
         for msg in frames:
             if self.link.send(t_bus, msg):
-                self._log(msg, is_rx=False)
+                if self.frame_log is not None:
+                    self._log(msg, is_rx=False)
                 name = self.codec.message_of(msg) or (self.j1939 and self.j1939.message_of(msg))
                 self.frames_out[name or f"0x{msg.arbitration_id:X}"] += 1
 
     def _log(self, msg, is_rx: bool) -> None:
-        if self.frame_log is not None:
-            self.frame_log.write(msg, self.clock.epoch + self.clock.now(), is_rx)
+        self.frame_log.write(msg, self.clock.epoch + self.clock.now(), is_rx)
 
     # -- a run --------------------------------------------------------------------------------
 
@@ -313,14 +321,13 @@ class PeriodLoop:
 
     # -- what it reports ----------------------------------------------------------------------
 
-    def _measure_rtf(self) -> None:
-        """Simulated seconds per second of the loop's clock over the last ``RTF_WINDOW``
-        (1 on the virtual clock, below 1 when overruns dropped periods or while paused)."""
-        now = self.clock.now()
+    def _measure_rtf(self, now: float) -> None:
+        """Simulated seconds per second of the loop's clock since the mark, ``now`` on it,
+        taken once ``RTF_WINDOW`` has passed (1 on the virtual clock, below 1 when overruns
+        dropped periods or while paused)."""
         mark_clock, mark_t = self._rtf_mark
-        if now - mark_clock >= RTF_WINDOW:
-            self._rtf = (self.stepper.t - mark_t) / (now - mark_clock)
-            self._rtf_mark = (now, self.stepper.t)
+        self._rtf = (self.stepper.t - mark_t) / (now - mark_clock)
+        self._rtf_mark = (now, self.stepper.t)
 
     def status(self) -> dict:
         """The status frame's fields that the loop knows (names of the mapping's [status]
