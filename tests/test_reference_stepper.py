@@ -58,6 +58,21 @@ def test_switched_off_current_reaches_zero_and_stays_there(params):
     assert min(currents) >= 0.0 and currents[-1] == 0.0
 
 
+def test_the_rest_against_the_stop_takes_few_steps(params, monkeypatch):
+    """At rest (80) the warming gas presses the piston into its stop with static friction at its
+    maximum, a few nm/s from the kink where it saturates: the friction branch held for the
+    segment, Newton does not cross that kink and the steps grow: 111 steps for this second, 69
+    of them in the first millisecond's settling into the stop (5616 with the kink unmarked,
+    each step halved three times)."""
+    steps = []
+    step = ReferenceStepper._step
+    monkeypatch.setattr(ReferenceStepper, "_step", lambda self, t: steps.append(t) or step(self, t))
+    stepper = ReferenceStepper(params, INITIAL_STATES["engaged"])
+    stepper.advance(np.zeros(4), D_NOMINAL, 1.0)
+    assert len(steps) < 200
+    assert stepper.x[X_PST] == pytest.approx(-8.988e-6, abs=0.001e-6)  # 9 um into the stop's spring
+
+
 def test_bad_input_to_advance_names_the_input(params):
     stepper = ReferenceStepper(params, INITIAL_STATES["engaged"])
     with pytest.raises(ConfigError, match="md_be"):

@@ -2,9 +2,10 @@
 
 One integrator runs on for as long as the inputs, disturbances and parameters stay the same;
 each ``advance`` reads the state at its end from the dense output. Where the right-hand side
-jumps (an end-stop contact, the friction band edge) the integrator is restarted at the
-crossing, so no step straddles a discontinuity; a current that the avalanche clamp drives to
-zero is held there (Table 2, released) until the valve is driven again.
+jumps or kinks (an end-stop contact, the friction band edge, static friction reaching its
+maximum) the integrator is restarted at the crossing, so no step straddles it; a current that
+the avalanche clamp drives to zero is held there (Table 2, released) until the valve is driven
+again, and the piston's friction stays on the branch of its law that it started on.
 """
 
 import numpy as np
@@ -25,10 +26,13 @@ METHODS = {"Radau": Radau, "BDF": BDF, "LSODA": LSODA}
 # Typical magnitude of each state: atol = rtol * SCALE, and the finite-difference step base.
 SCALE = np.array([2.0, 1.0, 1e-3] * 4 + [1e-3, 1e5, 0.1, 0.01])
 
-# 4 currents, 4 seats, 4 full strokes, 2 piston stops, 2 friction band edges, and the two
-# pressure differences whose sign sets the direction of the load and the vent flows.
-N_EVENTS = 18
+# 4 currents, 4 seats, 4 full strokes, 2 piston stops, 2 friction band edges, the two
+# pressure differences whose sign sets the direction of the load and the vent flows, and
+# static friction reaching +F_max and -F_max inside the band.
+N_EVENTS = 20
 CURRENT_EVENTS = range(4)
+BAND_TOP, BAND_BOTTOM = 14, 15  # v_pst - v_stick, v_pst + v_stick
+STICK_EVENTS = (18, 19)  # F_other + m v / tau - F_max, F_other + m v / tau + F_max
 _T_SAME = 1e-12  # s: root resolution; roots this close to a restart belong to the restart
 
 
@@ -37,13 +41,19 @@ class IntegratorError(SimulationError):
 
 
 @jit
-def event_values(x, d, p, g):
+def event_values(x, d, p, load_x, load_F, g):
     """Functions whose zero crossings mark a jump in the right-hand side or its slope, into ``g``.
 
     Where a flow reverses, the rate of p_ch has a kink: the gas crossing changes from the
     upstream temperature of one side to that of the other (and with reverse flow off, the
     flow stops). Both are pressure differences across every valve of a side, whatever its
     stroke, so the sides' crossings are located once for all of their valves.
+
+    Inside the stick band static friction is ``F_other + m v / tau`` clipped to +-F_max
+    (``model.friction_force``): where it reaches its maximum the piston's acceleration has a
+    kink (its slope in v jumps from -1/tau to the other forces' damping over m). At a rest against a stop under a
+    small gauge pressure the piston creeps a few nm/s from it, inside the integrator's own
+    tolerance; unmarked, Newton's iterates cross it and fail step after step.
     """
     for k in range(4):
         b = P.VALVE_BASE + k * P.N_VALVE_P
@@ -56,25 +66,43 @@ def event_values(x, d, p, g):
     g[15] = x[V_PST] + p[P.V_STICK]
     g[16] = d[P_SUP] - x[P_CH]
     g[17] = x[P_CH] - d[P_AMB]
+    F_other, F_max = model.piston_forces(x[X_PST], x[V_PST], x[P_CH], d[P_AMB], p, load_x, load_F)
+    F_stick = F_other + p[P.M_PST] * x[V_PST] / p[P.TAU_STICK]
+    g[18] = F_stick - F_max
+    g[19] = F_stick + F_max
 
 
 @jit
-def jacobian(x, u, d, p, load_x, load_F, J):
-    """Finite-difference Jacobian of ``model.rhs`` into ``J`` (only Newton's iteration uses it).
+def segment_rhs(x, u, d, p, load_x, load_F, friction, dxdt):
+    """``model.rhs`` with the piston's friction held on one branch of its law (Table 6):
+    ``friction`` +1 or -1 for +-F_max, 0 for static friction below its maximum."""
+    model.rhs(x, u, d, p, load_x, load_F, dxdt)
+    F_other, F_max = model.piston_forces(x[X_PST], x[V_PST], x[P_CH], d[P_AMB], p, load_x, load_F)
+    m = p[P.M_PST]
+    if friction == 0:
+        F_fr = F_other + m * x[V_PST] / p[P.TAU_STICK]
+    else:
+        F_fr = friction * F_max
+    dxdt[V_PST] = (F_other - F_fr) / m
+
+
+@jit
+def jacobian(x, u, d, p, load_x, load_F, friction, J):
+    """Finite-difference Jacobian of ``segment_rhs`` into ``J`` (only Newton's iteration uses it).
 
     Each state is perturbed the way it is moving, so at a mode boundary the Jacobian is that of
     the mode the trajectory enters.
     """
     f0 = np.empty(N_STATES)
     f1 = np.empty(N_STATES)
-    model.rhs(x, u, d, p, load_x, load_F, f0)
+    segment_rhs(x, u, d, p, load_x, load_F, friction, f0)
     xp = x.copy()
     for j in range(N_STATES):
         h = 1e-7 * max(abs(x[j]), SCALE[j])
         if f0[j] < 0.0:
             h = -h
         xp[j] = x[j] + h
-        model.rhs(xp, u, d, p, load_x, load_F, f1)
+        segment_rhs(xp, u, d, p, load_x, load_F, friction, f1)
         for i in range(N_STATES):
             J[i, j] = (f1[i] - f0[i]) / h
         xp[j] = x[j]
@@ -82,6 +110,19 @@ def jacobian(x, u, d, p, load_x, load_F, J):
 
 def _sides(g: np.ndarray) -> np.ndarray:
     return np.where(g >= 0.0, 1.0, -1.0)
+
+
+def _friction_branch(side: np.ndarray) -> int:
+    """The branch of the friction law on the events' sides: sliding or saturated +-F_max, or 0."""
+    if side[BAND_TOP] > 0.0:
+        return 1
+    if side[BAND_BOTTOM] < 0.0:
+        return -1
+    if side[STICK_EVENTS[0]] > 0.0:
+        return 1
+    if side[STICK_EVENTS[1]] < 0.0:
+        return -1
+    return 0
 
 
 key_caches_on(globals(), model, P, state)
@@ -129,7 +170,8 @@ class ReferenceStepper(Stepper):
         model.check_domain(self.x, self.t, self.p)
 
     def _start(self, t0: float, x0: np.ndarray, u: np.ndarray, d: np.ndarray, crossed=None) -> None:
-        """A fresh integrator from (t0, x0) with the currents that cannot flow held at zero.
+        """A fresh integrator from (t0, x0) with the currents that cannot flow held at zero and
+        the piston's friction held on the branch of its law that holds at (t0, x0).
 
         ``crossed`` is the event just located at t0: at its root its function may still carry
         the sign of the side it left, so that event starts on the side it entered.
@@ -142,32 +184,36 @@ class ReferenceStepper(Stepper):
         self._held = [k for k in range(4) if undriven[k] and x0[3 * k + I] <= 0.0]
         for k in self._held:
             x0[3 * k + I] = 0.0
+        held_rows = [3 * k + I for k in self._held]
+        p, load_x, load_F = self._p, self.params.load_x, self.params.load_F
+        event_values(x0, d, p, load_x, load_F, self._g)
+        self._side = _sides(self._g)
+        if crossed is not None:
+            event, side = crossed
+            self._side[event] = side
+        friction = _friction_branch(self._side)
         self._armed = np.zeros(N_EVENTS, dtype=bool)
         self._armed[4:] = True
         for k in CURRENT_EVENTS:
             self._armed[k] = undriven[k] and k not in self._held
-        held_rows = [3 * k + I for k in self._held]
-        p, load_x, load_F = self._p, self.params.load_x, self.params.load_F
+        # Outside the band friction is +-F_max whatever static friction would be.
+        in_band = self._side[BAND_TOP] < 0.0 and self._side[BAND_BOTTOM] > 0.0
+        self._armed[list(STICK_EVENTS)] = in_band
 
         def fun(t, y):
             dxdt = np.empty(N_STATES)
-            model.rhs(y, u, d, p, load_x, load_F, dxdt)
+            segment_rhs(y, u, d, p, load_x, load_F, friction, dxdt)
             dxdt[held_rows] = 0.0
             return dxdt
 
         def jac(t, y):
             J = np.empty((N_STATES, N_STATES))
-            jacobian(y, u, d, p, load_x, load_F, J)
+            jacobian(y, u, d, p, load_x, load_F, friction, J)
             J[held_rows, :] = 0.0
             return J
 
         self._solver = self._method(fun, t0, x0, np.inf, rtol=self.rtol, atol=self.atol, jac=jac)
         self._t_started = t0
-        event_values(x0, d, p, self._g)
-        self._side = _sides(self._g)
-        if crossed is not None:
-            event, side = crossed
-            self._side[event] = side
 
     def _step(self, t_target: float) -> None:
         solver = self._solver
@@ -176,7 +222,7 @@ class ReferenceStepper(Stepper):
             raise IntegratorError(f"reference integrator failed at t = {solver.t:.6f} s: {message}")
         model.check_domain(solver.y, solver.t, self._p)
         g_old = self._g.copy()
-        event_values(solver.y, self._d, self._p, self._g)
+        event_values(solver.y, self._d, self._p, self.params.load_x, self.params.load_F, self._g)
         side = _sides(self._g)
         crossed = self._armed & (side != self._side)
         # A crossing already on the far side at the step's start happened at the restart itself.
@@ -207,9 +253,10 @@ class ReferenceStepper(Stepper):
         """The first instant in [t_a, t_b] at which ``event`` is on its new side (bisection)."""
         g = np.empty(N_EVENTS)
         old_side = self._side[event]
+        load_x, load_F = self.params.load_x, self.params.load_F
 
         def on_old_side(t):
-            event_values(sol(t), self._d, self._p, g)
+            event_values(sol(t), self._d, self._p, load_x, load_F, g)
             return (1.0 if g[event] >= 0.0 else -1.0) == old_side
 
         if not on_old_side(t_a):
