@@ -191,6 +191,26 @@ def test_dm1_every_second_and_at_once_on_a_change(n):
     assert later == [3.6]
 
 
+def test_the_dtc_table_is_read_when_the_active_faults_change_not_every_period(n, monkeypatch):
+    """The rules read the faults' kinds and parameters, nothing live: one reading per change,
+    and an equal list (or one changed in place) is told by its contents, not by its identity."""
+    reads = []
+    raised = DtcTable.raised
+    monkeypatch.setattr(DtcTable, "raised", lambda self, faults: reads.append(list(faults)) or raised(self, faults))
+    run(n, 300)
+    assert reads == []  # no fault, nothing to read
+    faults = list(FAULTS_SL)
+    dm1 = [f for _, f in run(n, 1000, start=0.3, faults=faults) if f.arbitration_id == 0x18FECA8C]
+    dm1 += [f for _, f in run(n, 100, start=1.3, faults=list(FAULTS_SL)) if f.arbitration_id == 0x18FECA8C]
+    assert reads == [FAULTS_SL] and [f.data[2:6] for f in dm1] == [bytes([0x08, 0xF0, 0xE5, 0x01])] * 2
+    faults.append(FAULTS_TWO[1])  # the same list, one more fault
+    run(n, 100, start=1.4, faults=faults)
+    assert reads == [FAULTS_SL, FAULTS_TWO] and n.memory.active.keys() == {Dtc(520200, 5), Dtc(520203, 5)}
+    run(n, 100, start=1.5)  # all cleared
+    assert reads == [FAULTS_SL, FAULTS_TWO, []] and n.memory.active == {}
+    assert n.memory.previous.keys() == {Dtc(520200, 5), Dtc(520203, 5)}
+
+
 def test_two_dtcs_go_by_bam_with_packets_50_ms_apart(n):
     run(n, 300)
     sent = run(n, 400, start=0.3, faults=FAULTS_TWO)

@@ -81,6 +81,7 @@ class J1939Node:
         self.answers = answers  # the owner's PGNs: a request for one is answered with its frame
         self.transport = Transport()
         self.memory = Memory()
+        self._faults_read: tuple = ()  # the active faults the memory last took its DTCs from
         self.counts = {"address_claims": 0, "contentions_won": 0, "contentions_lost": 0, "requests": 0,
                        "answered": 0, "nacks": 0, "commanded_address": 0, "power_cycles": 0}
         self.dm1_sent: frozenset[Dtc] = frozenset()  # the DTCs of the last DM1 sent
@@ -251,7 +252,7 @@ class J1939Node:
 
     def frames_due(self, t: float, faults=()) -> list[can.Message]:
         """What the node sends at ``t``; ``faults`` are the active (kind, parameters) pairs the
-        DTC table turns into DM1."""
+        DTC table turns into DM1 (read again only when they differ from the last ones read)."""
         if t >= self._claim_at - _EPS and self.address is None and not self.lost:
             self._claim(self.config.address, t)
         if self._cannot_claim_at is not None and t >= self._cannot_claim_at - _EPS:
@@ -262,9 +263,13 @@ class J1939Node:
             for pgn, source, specific in held:
                 self._answer(pgn, source, specific, t)
         if self.config.diagnoses and self.may_transmit(t):
-            # The table is read only when a fault is or was active: the common period costs nothing.
-            if (faults or self.memory.active) and self.memory.update(self.config.dtc_table.raised(faults)):
-                self._dm1_pending = True
+            # The rules read the faults' kinds and parameters only, so the table is read again
+            # only when the active faults change: a period with the same faults costs a compare.
+            faults = tuple(faults)
+            if faults != self._faults_read:
+                self._faults_read = faults
+                if self.memory.update(self.config.dtc_table.raised(faults)):
+                    self._dm1_pending = True
             if t >= self._ready_at - _EPS and self._next_dm1 == float("inf"):
                 self._next_dm1 = t
             change = self._dm1_pending and t >= self._last_dm1 + DM1_MIN_GAP - _EPS
