@@ -127,9 +127,10 @@ def warm() -> None:
     import epc_hil.ecu.node  # noqa: F401 (the reference ECU of closed-loop runs)
     import epc_hil.emulator  # noqa: F401
     from epc_hil.ecu.characteristic import Characteristic
+    from epc_hil.ecu.control import PositionController
 
     params = setup().params
-    Characteristic.of(params)  # its compiled predictions load as it is built
+    PositionController(clutch=Characteristic.of(params))  # their compiled code loads as they are built
     stepper = make_stepper("realtime", params, initial_state("engaged"))
     stepper.advance(np.zeros(N_INPUTS), D_NOMINAL.copy(), 1e-3)
     stepper.signals(np.zeros(N_INPUTS), D_NOMINAL.copy())
