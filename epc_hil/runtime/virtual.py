@@ -19,7 +19,8 @@ _new_message = can.Message.__new__
 
 class LockstepBus(VirtualBus):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()  # raises: the bus is shut down
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         for rx_queue in self.channel:
             if rx_queue is self.queue and not self.receive_own_messages:
@@ -40,7 +41,8 @@ class LockstepBus(VirtualBus):
     def recv(self, timeout: float | None = None) -> can.Message | None:
         if timeout != 0 or self._filters or self.queue.maxsize:  # a bounded queue's senders wait on get
             return super().recv(timeout)
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()
         # Only this bus takes from its queue (others append, atomically): what is there now
         # stays there for the popleft.
         queued = self.queue.queue
