@@ -159,20 +159,23 @@ class BusLink:
             self._count_lost(t)
         frames = []
         try:
-            for n in range(1, self._max_drain + 1):
-                if until is not None and n % _LOOK_EVERY == 0 and time.perf_counter() > until:
-                    break
-                msg = self.bus.recv(timeout=0)
-                if msg is None:
-                    break
+            # The queue is empty in most periods: then one receive is all, with no loop set up.
+            msg = self.bus.recv(timeout=0)
+            n = 1  # receives so far
+            while msg is not None:
                 if msg.is_error_frame:
                     self._error_frame(t, msg)
-                    continue
-                if arrival is None or not msg.timestamp >= self._opened_wall:
+                elif arrival is None or not msg.timestamp >= self._opened_wall:
                     self.counts["untimed"] += arrival is not None
                     frames.append((msg, t))
                 else:
                     frames.append((msg, min(arrival(msg.timestamp), t)))
+                if n == self._max_drain:
+                    break
+                n += 1
+                if until is not None and n % _LOOK_EVERY == 0 and time.perf_counter() > until:
+                    break
+                msg = self.bus.recv(timeout=0)
         except (can.CanError, OSError) as exc:
             self.counts["recv_errors"] += 1
             self._lose(t, f"receive failed: {exc}")
