@@ -142,7 +142,6 @@ def test_implausible_pressure_is_a_fault(values):
     assert watch.fault.kind == "implausible-pressure"
 
 
-
 @pytest.mark.parametrize("first, second", [("EPC_Chamber", "EPC_Supply"), ("EPC_Supply", "EPC_Chamber")])
 def test_chamber_pressure_is_compared_with_the_supply_of_the_same_instant_from_another_frame(first, second):
     frames = {"EPC_Chamber": {"p_ch": 10e5, "x_pst": 5 * MM}, "EPC_Supply": {"p_sup": 8e5, "U_sup": 24.0}}
@@ -153,6 +152,7 @@ def test_chamber_pressure_is_compared_with_the_supply_of_the_same_instant_from_a
     watch.sensors(0.011, frames[first], first)
     assert watch.fault.kind == "implausible-pressure" and watch.fault.t == 0.011
     assert "supply p_sup = 800000 Pa" in watch.fault.detail
+
 
 def test_fault_de_energises_every_valve_and_is_reported_once():
     ecu = ClutchEcu([Step(0.0, 10 * MM)])

@@ -51,9 +51,9 @@ def event_values(x, d, p, load_x, load_F, g):
 
     Inside the stick band static friction is ``F_other + m v / tau`` clipped to +-F_max
     (``model.friction_force``): where it reaches its maximum the piston's acceleration has a
-    kink (its slope in v jumps from -1/tau to the other forces' damping over m). At a rest against a stop under a
-    small gauge pressure the piston creeps a few nm/s from it, inside the integrator's own
-    tolerance; unmarked, Newton's iterates cross it and fail step after step.
+    kink (its slope in v jumps from -1/tau to the other forces' damping over m). At a rest
+    against a stop under a small gauge pressure the piston creeps a few nm/s from it, inside
+    the integrator's own tolerance; unmarked, Newton's iterates cross it and fail step after step.
     """
     for k in range(4):
         b = P.VALVE_BASE + k * P.N_VALVE_P
