@@ -63,23 +63,33 @@ def file_version(path) -> tuple | None:
     return os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
 
 
+def kept_per_version(maxsize: int):
+    """``read(path, *args)`` whose results are kept per version of the file (``file_version``):
+    every emulator a campaign, a test session or a script builds reads the same files, and a
+    parse costs milliseconds. What is not a regular file is read every time, which says what
+    is wrong with it. What is kept is shared: immutable, or copied by the caller."""
+    def wrap(read):
+        kept = functools.lru_cache(maxsize=maxsize)(lambda version, path, *args: read(path, *args))
+
+        @functools.wraps(read)
+        def read_kept(path, *args):
+            version = file_version(path)
+            return read(path, *args) if version is None else kept(version, path, *args)
+        return read_kept
+    return wrap
+
+
 def read_toml(path, what: str) -> dict:
     """The TOML document of ``path``, checked as ``read_text`` does and nested at most
-    ``MAX_TOML_DEPTH`` deep.
-
-    A regular file is parsed again only when it changed: every emulator a campaign, a test
-    session or a script builds reads the same mapping, DTC table and parameters, and parsing
-    them costs milliseconds where a copy of the document costs a tenth of one. Each caller
-    gets a document of its own to change as it likes."""
-    version = file_version(path)
-    if version is None:
-        return _parse_toml(path, what)  # which says what is wrong with it
-    return pickle.loads(_kept_toml(version, path, what))
+    ``MAX_TOML_DEPTH`` deep; parsed again only when the file changed (``kept_per_version``,
+    where a copy of the document costs a tenth of a parse). Each caller gets a document of
+    its own to change as it likes."""
+    return pickle.loads(_kept_toml(path, what))
 
 
-@functools.lru_cache(maxsize=32)
-def _kept_toml(version: tuple, path, what: str) -> bytes:
-    """The document of one version of a file, pickled: each ``loads`` is a copy of its own."""
+@kept_per_version(maxsize=32)
+def _kept_toml(path, what: str) -> bytes:
+    """The document, pickled: each ``loads`` is a copy of its own."""
     return pickle.dumps(_parse_toml(path, what))
 
 

@@ -6,7 +6,6 @@ the small frozen objects below; any mismatch is a ConfigError naming file, messa
 """
 
 import dataclasses
-import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +15,7 @@ import cantools
 from epc_hil.codec.e2e import DATA_ID_MODES, PROFILES, CheckParams, Custom, CustomCrc, Layout, Protection, Standard
 from epc_hil.codec.layout import Field, counts_within
 from epc_hil.errors import ConfigError
-from epc_hil.files import check_keys, file_version, read_toml
+from epc_hil.files import check_keys, kept_per_version, read_toml
 from epc_hil.j1939.config import KEYS as J1939_NM_KEYS
 from epc_hil.j1939.config import node_configs
 from epc_hil.j1939.node import NodeConfig
@@ -171,23 +170,18 @@ def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = N
 
 def _read_dbc(path: Path):
     try:
-        version = file_version(path)
-        if version is None:  # none, or not a regular file: cantools says what is wrong
-            return cantools.database.load_file(str(path), database_format="dbc", strict=True)
-        return _parse_dbc(version)
+        return _parse_dbc(path)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such DBC file") from None
     except Exception as exc:  # cantools raises its own parse errors and plain ones alike
         raise ConfigError(f"{path}: not a usable DBC file: {exc}") from None
 
 
-@functools.lru_cache(maxsize=8)
-def _parse_dbc(version: tuple):
-    """The DBC as cantools parses it, once per version of the file (``files.file_version``): a
-    campaign, a test session or a script builds many emulators from one file, and parsing it
-    costs tens of milliseconds, a tenth of a short closed-loop run. Only read from: ``Matrix``
-    copies out."""
-    return cantools.database.load_file(version[0], database_format="dbc", strict=True)
+@kept_per_version(maxsize=8)
+def _parse_dbc(path: Path):
+    """The DBC as cantools parses it, once per version of the file: parsing it costs tens of
+    milliseconds, a tenth of a short closed-loop run. Only read from: ``Matrix`` copies out."""
+    return cantools.database.load_file(str(path), database_format="dbc", strict=True)
 
 
 class _Loader:

@@ -7,13 +7,12 @@ the SPN, FMI and warning lamp of the DTC it raises. Faults no rule names are one
 electronics cannot see (a worn clutch, a drifting sensor inside its range) and raise nothing.
 """
 
-import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from epc_hil.errors import ConfigError
-from epc_hil.files import file_version, read_toml
+from epc_hil.files import kept_per_version, read_toml
 from epc_hil.scenarios.conditions import Condition, ConditionError, compile_condition
 from epc_hil.scenarios.faults import FAULTS, FaultParamError, REQUIRED
 
@@ -87,24 +86,13 @@ def fault_parameters(kind: str, params: dict) -> dict:
     return {k: params.get(k, p.default if p.default is not REQUIRED else None) for k, p in declared.items()}
 
 
+@kept_per_version(maxsize=8)
 def load_dtc_table(path: Path) -> DtcTable:
     """Read and check a DTC table; every complaint names the file and the key.
 
     The table of one version of a file is kept and shared (a table is immutable): every
     network emulator of a campaign or a test session reads the same one, and checking it,
     its conditions compiled, costs about a millisecond."""
-    version = file_version(path)
-    if version is None:
-        return _load_dtc_table(path)  # which says what is wrong with it
-    return _kept_dtc_table(version, path)
-
-
-@functools.lru_cache(maxsize=8)
-def _kept_dtc_table(version: tuple, path: Path) -> DtcTable:
-    return _load_dtc_table(path)
-
-
-def _load_dtc_table(path: Path) -> DtcTable:
     data = read_toml(path, "DTC table")
     if set(data) - {"dtc"} or not isinstance(data.get("dtc", []), list):
         raise ConfigError(f"{path}: a DTC table holds [[dtc]] entries only")

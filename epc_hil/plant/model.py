@@ -143,7 +143,13 @@ def friction_force(v, F_other, F_max, m, v_stick, tau_stick):
         return F_max
     if v < -v_stick:
         return -F_max
-    return min(max(F_other + m * v / tau_stick, -F_max), F_max)
+    return min(max(static_friction(v, F_other, m, tau_stick), -F_max), F_max)
+
+
+@jit
+def static_friction(v, F_other, m, tau_stick):
+    """The friction that stops the piston within tau_stick, before the F_max limit."""
+    return F_other + m * v / tau_stick
 
 
 @jit

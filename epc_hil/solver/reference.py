@@ -67,7 +67,7 @@ def event_values(x, d, p, load_x, load_F, g):
     g[16] = d[P_SUP] - x[P_CH]
     g[17] = x[P_CH] - d[P_AMB]
     F_other, F_max = model.piston_forces(x[X_PST], x[V_PST], x[P_CH], d[P_AMB], p, load_x, load_F)
-    F_stick = F_other + p[P.M_PST] * x[V_PST] / p[P.TAU_STICK]
+    F_stick = model.static_friction(x[V_PST], F_other, p[P.M_PST], p[P.TAU_STICK])
     g[18] = F_stick - F_max
     g[19] = F_stick + F_max
 
@@ -80,7 +80,7 @@ def segment_rhs(x, u, d, p, load_x, load_F, friction, dxdt):
     F_other, F_max = model.piston_forces(x[X_PST], x[V_PST], x[P_CH], d[P_AMB], p, load_x, load_F)
     m = p[P.M_PST]
     if friction == 0:
-        F_fr = F_other + m * x[V_PST] / p[P.TAU_STICK]
+        F_fr = model.static_friction(x[V_PST], F_other, m, p[P.TAU_STICK])
     else:
         F_fr = friction * F_max
     dxdt[V_PST] = (F_other - F_fr) / m
