@@ -1,6 +1,7 @@
 """The period loop on the virtual clock and python-can's virtual bus, with an ECU on the far end."""
 
 import gc
+import math
 import time
 
 import can
@@ -177,18 +178,20 @@ def test_reset_puts_the_plant_back_to_its_start(bench):
 class SupplyDip:
     """A scenario hook that lowers the supply voltage from 50 ms on and flags an electric fault."""
 
+    next_step, transmits = -math.inf, True  # called at every boundary
+
     def __init__(self):
         self.fault_bits, self.times, self.events = 0, [], []
 
     def start(self, stepper, codec, d):
         self.started_with = d.copy()
 
-    def step(self, t, d, u):
+    def step(self, t, d):
         self.times.append(t)
         if t >= 0.05:
             d[U_SUP], self.fault_bits = 18.0, 1 << 2
 
-    def sense(self, t, signals):
+    def sense(self, t, signals, u):
         return signals
 
     def transmit(self, t, frames):
@@ -290,7 +293,7 @@ class HotSupplyShortedValve(SupplyDip):
     def start(self, stepper, codec, d):
         self.p = stepper.p
 
-    def step(self, t, d, u):
+    def step(self, t, d):
         d[T_SUP] = 3000.0
         self.p[params.valve_index(INPUT_NAMES.index("md_bl"), params.PWS_MODE)] = params.PWS_SHORTED
 

@@ -74,11 +74,13 @@ def run(s, until, codec=None, frames=lambda t: []):
     r.start(plant, codec, d)
     sent, sensed = [], []
     while plant.t <= until + 1e-9:
-        t = plant.t
-        r.step(t, d, codec.command(t)[0])
-        sensed.append((t, r.sense(t, plant.signals(r.u, d))))
-        sent.append((t, r.transmit(t, frames(t))))
-        plant.advance(r.u, d, DT)
+        t, u = plant.t, codec.command(plant.t)[0]
+        if t >= r.next_step:
+            r.step(t, d)
+        sensed.append((t, r.sense(t, plant.signals(u, d), u)))
+        due = frames(t)
+        sent.append((t, r.transmit(t, due) if r.transmits else due))
+        plant.advance(u, d, DT)
     return SimpleNamespace(run=r, plant=plant, codec=codec, d=d, sent=sent, sensed=sensed)
 
 
@@ -150,10 +152,10 @@ def test_a_host_trigger_fires_its_event_at_the_next_boundary():
     plant, codec, d = RampPlant(), Codec(), D_NOMINAL.copy()
     r = ScenarioRun(s)
     r.start(plant, codec, d)
-    r.step(0.0, d, codec.command(0.0)[0])
+    r.step(0.0, d)
     r.trigger(0.0, 7)
     assert plant.p[P.MU_PST] == P_BASE[P.MU_PST]
-    r.step(0.001, d, codec.command(0.001)[0])
+    r.step(0.001, d)
     assert plant.p[P.MU_PST] == pytest.approx(3 * P_BASE[P.MU_PST])
     assert r.records[0].cause == "on host trigger 7"
 
@@ -165,7 +167,7 @@ def test_every_event_reaches_the_callback_and_the_log(caplog):
     d = D_NOMINAL.copy()
     with caplog.at_level("INFO", logger="epc_hil.scenarios"):
         r.start(RampPlant(), Codec(), d)
-        r.step(0.0, d, np.zeros(4))
+        r.step(0.0, d)
     assert [e.id for e in seen] == ["leak"]
     assert "leak (pneumatic.chamber_leak: diameter=0.0005) at 0 s" in caplog.text
 

@@ -28,14 +28,23 @@ class ScenarioHook(Protocol):
         """Set the starting conditions before the first period: ``stepper.reset``, ``d`` in place,
         and keep ``stepper`` and ``codec`` to act on later."""
 
-    def step(self, t: float, d: np.ndarray, u: np.ndarray) -> None:
+    next_step: float
+    """The first simulated time at which ``step`` has something to do (-inf: at every boundary);
+    the loop calls ``step`` at the boundaries from then on only. Any call of the hook may
+    bring it forward (a condition that held, a host trigger, a fault applied)."""
+
+    transmits: bool
+    """Whether ``transmit`` may change the frames (bus faults active, frames held back to
+    release); while it is False the loop sends the frames as they are, without the call."""
+
+    def step(self, t: float, d: np.ndarray) -> None:
         """Apply what is due at simulated time ``t``: write ``d`` in place, ``stepper.p``,
-        the codec's bus fault settings. ``u`` is the command the plant applies this period
-        (the loop's, from the codec). Nothing else writes ``d`` or ``stepper.p``: the scenario
+        the codec's bus fault settings. Nothing else writes ``d`` or ``stepper.p``: the scenario
         may leave them as they are while no fault acts."""
 
-    def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
-        """The signals as the sensors report them (the sensor fault chain)."""
+    def sense(self, t: float, signals: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The signals as the sensors report them (the sensor fault chain); ``u`` is the
+        command the plant applies over the coming period (the loop's, from the codec)."""
 
     def transmit(self, t: float, frames: list) -> list:
         """The frames due at ``t`` as the faulty bus carries them: dropped, held back, corrupted;

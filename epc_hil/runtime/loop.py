@@ -129,11 +129,11 @@ class PeriodLoop:
         # simulated time starts when the actuator is on the network (docs/runtime.md).
         booting = j1939 is not None and j1939.booting(t_bus)
         live = scenario is not None and not booting
-        if live:
-            scenario.step(t, d, u)
+        if live and t >= scenario.next_step:
+            scenario.step(t, d)
         signals = self.plant_signals = self.stepper.signals(u, d)
         if live:
-            signals = scenario.sense(t, signals)
+            signals = scenario.sense(t, signals, u)
         self.signals = signals
         if (now := clock.now()) - self._rtf_mark[0] >= RTF_WINDOW:
             self._measure_rtf(now)
@@ -146,7 +146,7 @@ class PeriodLoop:
             frames += self.codec.frames_asked(asked, t_bus, signals, self.status, frames)
         for component in components:
             frames += component.frames_due(t_bus)
-        if scenario is not None:
+        if scenario is not None and scenario.transmits:
             frames = scenario.transmit(t, frames)
         if j1939 is not None:
             frames = self._network(t_bus) + frames

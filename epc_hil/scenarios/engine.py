@@ -3,16 +3,18 @@
 ``ScenarioRun`` is the ``epc_hil.runtime.hook.ScenarioHook`` of the period loop, live or on
 the virtual clock, and of the offline runner alike. Each period, at the boundary t:
 
-1. ``step(t, d, u)``: fires the events that are due (times reached, conditions that held at
+1. ``step(t, d)``: fires the events that are due (times reached, conditions that held at
    the last sample, host triggers, durations run out), then rebuilds ``d``, ``Stepper.p`` and
    the codec's transmit settings from the active faults (only where they may change: a fault
    applied or cleared, or one whose model varies with time; else they keep what the last
-   rebuild made of them); ``u`` is the command the loop applies;
-2. ``sense(t, signals)``: the sensor faults change a copy of the signals, which it returns
-   (the signals themselves while no sensor fault is active); the sample (state, duties,
-   disturbances, true and sensed signals) goes to the expectations that may still change
-   and to the condition triggers;
-3. ``transmit(t, frames)``: the bus faults filter the frames to send.
+   rebuild made of them). ``next_step`` says when it next has any of this to do: the loop
+   calls it from then on only;
+2. ``sense(t, signals, u)``: the sensor faults change a copy of the signals, which it returns
+   (the signals themselves while no sensor fault is active); the sample (state, the duties
+   ``u`` the loop applies, disturbances, true and sensed signals) goes to the expectations
+   that may still change and to the condition triggers;
+3. ``transmit(t, frames)``: the bus faults filter the frames to send; ``transmits`` says
+   whether there is any (or frames held back to release), else the loop does not call it.
 
 ``apply`` and ``clear`` inject and clear faults at run time, as a file's events would.
 ``finish(t)`` closes the run and gives the verdicts. Every applied and cleared fault is a
@@ -32,7 +34,7 @@ from epc_hil.errors import ConfigError, SignalDomainError
 from epc_hil.j1939.dtc import fault_parameters
 from epc_hil.plant import params as P
 from epc_hil.plant.cases import INITIAL_STATES
-from epc_hil.plant.state import M_CH, N_INPUTS, P_CH, SIGNAL_NAMES, STATE_NAMES, T_AMB, X_PST
+from epc_hil.plant.state import M_CH, P_CH, SIGNAL_NAMES, STATE_NAMES, T_AMB, X_PST
 from epc_hil.scenarios.faults import FAULTS, GROUPS, Fault, FaultContext, FaultParamError
 from epc_hil.scenarios.format import Event, Scenario, Start
 from epc_hil.scenarios.variables import Sample
@@ -119,7 +121,6 @@ class ScenarioRun:
         self.scenario, self.on_event = scenario, on_event
         self.ctx: FaultContext | None = None
         self.stepper = self.codec = None
-        self.u = np.zeros(N_INPUTS)
         # Pending events by kind, each in file order: a period looks at the next timed event
         # only, and at the conditions still waiting; the events due fire in file order.
         self._order = {id(e): n for n, e in enumerate(scenario.events)}
@@ -146,6 +147,8 @@ class ScenarioRun:
         self._stale = True  # whether d, p and the transmit settings need rebuilding at the next step
         self._varying = False  # whether an active fault's model changes with time (Fault.varies)
         self._next_expiry = math.inf  # s: when the first active fault with a duration runs out
+        self.next_step = -math.inf  # s: from when step has something to do (_wake)
+        self.transmits = False  # whether transmit has anything to do: bus faults, frames to release
         self.dm1: frozenset = frozenset()  # the DTCs of the emulator's last DM1, set by the loop
 
     def start(self, stepper, codec, d: np.ndarray) -> None:
@@ -167,10 +170,9 @@ class ScenarioRun:
 
     # -- 1. the period boundary ----------------------------------------------------------
 
-    def step(self, t: float, d: np.ndarray, u: np.ndarray) -> None:
-        """The boundary at ``t``; ``u`` is the command the plant applies over the coming period
-        (what the loop took from the codec), which the samples read as ``md_*``."""
-        self.u = u
+    def step(self, t: float, d: np.ndarray) -> None:
+        """The boundary at ``t``: the events due, and ``d``, ``p`` and the transmit settings
+        rebuilt where they may have changed."""
         if t >= self._next_expiry:
             for a in [a for a in self.active if a.event.duration is not None and t >= a.t_on + a.event.duration - _EPS]:
                 self._stop(a, t, "expire", f"after {a.event.duration:g} s")
@@ -181,6 +183,16 @@ class ScenarioRun:
         # only those boundaries, and the first, have to write them again.
         if self._stale or self._varying:
             self._rebuild(t, d)
+        self._wake()
+
+    def _wake(self) -> None:
+        """``next_step``: at once while an event is due, d and p are stale or a fault varies;
+        else the next timed event or the first run-out duration. Called wherever one of
+        those changes."""
+        if self.due or self._stale or self._varying:
+            self.next_step = -math.inf
+        else:
+            self.next_step = min(self._next_at, self._next_expiry)
 
     def _fire_due(self, t: float) -> None:
         due, self.due = self.due, []
@@ -216,6 +228,7 @@ class ScenarioRun:
         """The test host asked for event number ``event``: the events with that ``trigger``
         fire at the next ``step`` (the loop asks before the step of the same boundary)."""
         self.due.extend(e for e in self.on_trigger if e.trigger == event and e not in self.due)
+        self._wake()
 
     def apply(self, event: Event, t: float) -> None:
         """Apply the fault of ``event`` (``fault_event``) now, at the boundary ``t``; it acts from
@@ -260,13 +273,15 @@ class ScenarioRun:
                                 default=math.inf)
         self._sensing = [a.fault for a in self.active if type(a.fault).sense is not Fault.sense]
         self._transmitting = [a.fault for a in self.active if type(a.fault).transmit is not Fault.transmit]
+        self.transmits = bool(self._transmitting or self.ctx.released)
+        self._wake()
         log.info("%s", record)
         if self.on_event is not None:
             self.on_event(record)
 
     # -- 2. the signals at the boundary --------------------------------------------------
 
-    def sense(self, t: float, signals: np.ndarray) -> np.ndarray:
+    def sense(self, t: float, signals: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self._sensing:
             sensed = signals.copy()
             for fault in self._sensing:
@@ -277,11 +292,12 @@ class ScenarioRun:
             sensed = signals  # as the plant gives them: nothing writes either array after this
         if self.waiting or self._feeding:
             sample = self._sample
-            sample.t, sample.x, sample.u, sample.d = t, self.stepper.x, self.u, self.ctx.d
+            sample.t, sample.x, sample.u, sample.d = t, self.stepper.x, u, self.ctx.d
             sample.signals, sample.sensed, sample.dm1 = signals, sensed, self.dm1
             for event in self.waiting:
                 if event not in self.due and event.when.holds(sample):
                     self.due.append(event)
+                    self.next_step = -math.inf
             fired, listening = self.fired, True
             for m in self._feeding:
                 listening = m.feed(sample, fired.get(m.exp.after)) and listening
@@ -305,6 +321,7 @@ class ScenarioRun:
             self.ctx.released = []
         for fault in self._transmitting:
             frames = fault.transmit(self.ctx, frames, t)
+        self.transmits = bool(self._transmitting)
         return frames
 
     def finish(self, t: float) -> list[Verdict]:
