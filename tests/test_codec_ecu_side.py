@@ -36,6 +36,24 @@ def test_sensor_values_travel_plant_to_ecu_in_si_within_the_signal_resolution():
     assert ecu.counts["ok"] == sent and ecu.protection_errors == 0
 
 
+def test_take_hands_out_the_inbox_and_values_it_routed_and_nothing_for_a_rejected_frame():
+    plant, ecu = PlantCodec(), EcuCodec()
+    s = np.linspace(1.0, 2.0, N_SIGNALS)
+    s[SIGNAL_NAMES.index("p_ch")] = 3e5
+    frames = [f for period in range(10) for f in plant.frames_due(period * 1e-3, s, {"run_state": 1})]
+    for f in frames:
+        box, values = ecu.take(f, 0.5)
+        assert box is ecu.receiver.inboxes[ecu.receiver.last_message]
+        assert len(values) == len(box.bindings)
+        for value, slot in zip(values, ecu.slots[box.message.name]):
+            if isinstance(slot, int):
+                assert value == ecu.signals[slot] and ecu.signal_time[slot] == 0.5
+            elif slot != "run_state":  # kept by its value-table name
+                assert value == ecu.status[slot]
+    assert ecu.status["run_state"] == "Running"
+    assert ecu.take(frames[-1], 0.5) is None and ecu.receiver.last_outcome == "counter_repeated"
+
+
 def test_unmapped_signals_stay_unknown():
     ecu = EcuCodec()
     assert np.isnan(ecu.value("r_sl")) and np.isnan(ecu.value("p_amb"))

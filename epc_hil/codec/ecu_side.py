@@ -7,7 +7,7 @@ import can
 import numpy as np
 
 from epc_hil.codec.database import Matrix, load
-from epc_hil.codec.frames import Node, Receiver, Transmitter
+from epc_hil.codec.frames import Inbox, Node, Receiver, Transmitter
 from epc_hil.errors import EpcHilError
 from epc_hil.plant.state import INPUT_NAMES, N_SIGNALS, SIGNAL_NAMES
 
@@ -28,22 +28,28 @@ class EcuCodec(Node):
         # Where each received message's values go: an index of the signal vector, or a status name.
         self.slots = {name: [SIGNAL_NAMES.index(b.name) if b in m.signals else b.name for b in box.bindings]
                        for name, box in self.receiver.inboxes.items()}
-        # The same, split once: (value's position, signal index) and (value's position, status name).
-        self._routes = {name: (tuple((k, s) for k, s in enumerate(slots) if isinstance(s, int)),
-                               tuple((k, s) for k, s in enumerate(slots) if not isinstance(s, int)))
-                        for name, slots in self.slots.items()}
-        self._inputs = {name: [INPUT_NAMES.index(b.name) for b in box.bindings]
-                        for name, box in self.transmitter.outboxes.items()}
+        # The same by inbox, split once: (value's position, signal index) and (value's position, status name).
+        self._routes = {box: (tuple((k, s) for k, s in enumerate(self.slots[name]) if isinstance(s, int)),
+                              tuple((k, s) for k, s in enumerate(self.slots[name]) if not isinstance(s, int)))
+                        for name, box in self.receiver.inboxes.items()}
+        # Each command message with the duties it carries (indices in ``INPUT_NAMES``).
+        self._commands = {box: [INPUT_NAMES.index(b.name) for b in box.bindings]
+                          for box in self.transmitter.outboxes.values()}
         self._run_states = m.choices.get("run_state", {})
         self._requests = {v: k for k, v in m.choices.get("request", {}).items()}
 
     def receive(self, msg: can.Message, t: float) -> bool:
         """Take one frame from the bus; True if it updated values. Never raises."""
+        return self.take(msg, t) is not None
+
+    def take(self, msg: can.Message, t: float) -> tuple[Inbox, list[float]] | None:
+        """``receive``, handing out what a frame that updated values brought: its inbox and its
+        SI values (``inbox.bindings`` order; ``slots`` says where each went)."""
         result = self.receiver.receive(msg, t)
         if result is None:
-            return False
+            return None
         box, values = result
-        to_signals, to_status = self._routes[box.message.name]
+        to_signals, to_status = self._routes[box]
         signals, signal_time = self.signals, self.signal_time
         for k, slot in to_signals:
             signals[slot] = values[k]
@@ -51,7 +57,7 @@ class EcuCodec(Node):
         for k, name in to_status:
             value = values[k]
             self.status[name] = self._run_states.get(round(value), str(round(value))) if name == "run_state" else value
-        return True
+        return result
 
     def value(self, name: str) -> float:
         """Newest valid value of a plant signal by name (NaN before its first frame)."""
@@ -77,9 +83,10 @@ class EcuCodec(Node):
 
     def _encode_all(self, boxes, duties: np.ndarray, t: float) -> list[can.Message]:
         duties = np.asarray(duties, dtype=float).tolist()  # plain floats: arithmetic on numpy scalars costs more
+        encode, commands = self.transmitter.encode, self._commands
         frames = []
         for box in boxes:
-            frame = self.transmitter.encode(box, [duties[k] for k in self._inputs[box.message.name]], t)
+            frame = encode(box, [duties[k] for k in commands[box]], t)
             if frame is not None:
                 frames.append(frame)
         return frames

@@ -32,9 +32,11 @@ class EcuNode:
         m = self.codec.matrix
         # Failed frames are named by message: by J1939 PGN, whatever address sent them.
         self._names = {(m.pgn if m.is_extended else m.frame_id): m.name for m in m.messages.values()}
-        # The plant signals each message carries: (index, name).
-        self._carried = {name: tuple((k, SIGNAL_NAMES[k]) for k in slots if isinstance(k, int))
-                         for name, slots in self.codec.slots.items()}
+        # Each inbox's message name and the plant signals it carries: (value's position, name).
+        slots = self.codec.slots
+        self._carried = {box: (name, tuple((k, SIGNAL_NAMES[s]) for k, s in enumerate(slots[name])
+                                           if isinstance(s, int)))
+                         for name, box in self.codec.receiver.inboxes.items()}
         # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
         # address before it commands, reads the actuator's DM1, found by the actuator's NAME,
         # and answers requests for its command messages.
@@ -57,15 +59,16 @@ class EcuNode:
         if self.j1939 is not None and self.j1939.receive(msg, t):
             self._diagnostics(t)
             return
-        receiver = self.codec.receiver
-        if self.codec.receive(msg, t):
-            item = self.codec.signals.item  # a Python float: cheaper than float() of a numpy scalar
-            message = receiver.last_message
-            self.ecu.sensors(t, {name: item(k) for k, name in self._carried[message]}, message)
+        taken = self.codec.take(msg, t)
+        if taken is not None:
+            box, values = taken
+            message, carried = self._carried[box]
+            self.ecu.sensors(t, {name: values[k] for k, name in carried}, message)
             return
         # Each frame ends in exactly one outcome, the receiver's last.
-        if receiver.last_outcome in PROTECTION_ERRORS:
-            self.ecu.protection_error(t, self._name(msg), receiver.last_outcome)
+        outcome = self.codec.receiver.last_outcome
+        if outcome in PROTECTION_ERRORS:
+            self.ecu.protection_error(t, self._name(msg), outcome)
 
     def _diagnostics(self, t: float) -> None:
         """Hand the actuator's DM1 to the ECU when what it says has changed, and tell its watch
@@ -98,13 +101,14 @@ class EcuNode:
         """The command frame(s) carrying ``duties``, with counter and CRC, once the ECU's J1939
         address is claimed (its network-management frames go first)."""
         self.duties = duties
-        frames = []
-        if self.j1939 is not None:
-            frames = self.j1939.frames_due(t)
-        if self.j1939 is None or self.j1939.may_transmit(t):
-            if self.j1939 is not None:
-                self.j1939.pop_asked()  # every command message goes out each tick: that is the answer
-            frames += self.codec.command_frames(duties, t)
+        j1939 = self.j1939
+        if j1939 is None:
+            frames = self.codec.command_frames(duties, t)
+        else:
+            frames = j1939.frames_due(t)
+            if j1939.may_transmit(t):
+                j1939.pop_asked()  # every command message goes out each tick: that is the answer
+                frames += self.codec.command_frames(duties, t)
         for frame in frames:
             self.bus.send(frame)
             self.frames_out += 1
