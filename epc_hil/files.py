@@ -63,18 +63,19 @@ def file_version(path) -> tuple | None:
     return os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
 
 
-def kept_per_version(maxsize: int):
-    """``read(path, *args)`` whose results are kept per version of the file (``file_version``):
-    every emulator a campaign, a test session or a script builds reads the same files, and a
-    parse costs milliseconds. What is not a regular file is read every time, which says what
-    is wrong with it. What is kept is shared: immutable, or copied by the caller."""
+def kept_per_version(maxsize: int, files: int = 1):
+    """``read(path, *args)`` whose results are kept per version of the file (``file_version``),
+    or of each of its first ``files`` arguments: every emulator a campaign, a test session or a
+    script builds reads the same files, and a parse costs milliseconds. What is not a regular
+    file is read every time, which says what is wrong with it. What is kept is shared:
+    immutable, or copied by the caller."""
     def wrap(read):
-        kept = functools.lru_cache(maxsize=maxsize)(lambda version, path, *args: read(path, *args))
+        kept = functools.lru_cache(maxsize=maxsize)(lambda versions, *args: read(*args))
 
         @functools.wraps(read)
-        def read_kept(path, *args):
-            version = file_version(path)
-            return read(path, *args) if version is None else kept(version, path, *args)
+        def read_kept(*args):
+            versions = tuple(file_version(path) for path in args[:files])
+            return read(*args) if None in versions else kept(versions, *args)
         return read_kept
     return wrap
 

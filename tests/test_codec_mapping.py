@@ -197,3 +197,16 @@ def test_a_bad_e2e_entry_stops_the_emulator_and_the_ecu_before_their_bus_opens(t
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and f"{path}: [e2e] EPC_Chamber.profile: unknown profile 'P4'" in err
     assert "cannot open the CAN bus" not in err
+
+
+def test_a_matrix_is_laid_out_once_per_version_of_its_dbc_and_its_mapping(tmp_path):
+    dbc, mapping = tmp_path / "epc.dbc", tmp_path / "mapping.toml"
+    dbc.write_text(DEFAULT_DBC.read_text())
+    mapping.write_text(DEFAULT_TEXT)
+    first = load(dbc, mapping)
+    assert load(dbc, mapping) is first  # shared: Matrix is frozen
+    mapping.write_text(DEFAULT_TEXT.replace("command_timeout = 0.050", "command_timeout = 0.080", 1))
+    assert load(dbc, mapping).command_timeout == 0.080 and first.command_timeout == 0.050
+    dbc.write_text(DEFAULT_DBC.read_text().replace("BO_ 2566860684 EPC_Diag: 8 EPC", "BO_ 2566860684 EPC_Diags: 8 EPC"))
+    with pytest.raises(ConfigError, match="EPC_Diag"):  # the mapping names a message the new DBC lacks
+        load(dbc, mapping)

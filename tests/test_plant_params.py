@@ -167,3 +167,18 @@ def test_load_curve_with_wrong_header_is_rejected(tmp_path):
     curve.write_text("x_pst [m],F_load [N]\n0,1500\n0.005,3000\n")
     with pytest.raises(ConfigError, match=r"curve\.csv: header"):
         load_params(load_curve=curve)
+
+
+def test_a_parameter_set_is_read_once_per_version_of_its_table_and_its_load_curve(tmp_path):
+    table, curve = tmp_path / "table.toml", tmp_path / "curve.csv"
+    table.write_text(DEFAULT_TABLE.read_text())
+    curve.write_text((MODEL_DIR / "load_curve.csv").read_text())
+    first = load_params(table, load_curve=curve)
+    assert load_params(table, load_curve=curve) is first  # shared: Params is immutable
+    old = f"[mu_pst]\nvalue = {first.values['mu_pst']}\n"
+    assert old in table.read_text()
+    table.write_text(table.read_text().replace(old, "[mu_pst]\nvalue = 0.12\n"))
+    changed = load_params(table, load_curve=curve)
+    assert changed.values["mu_pst"] == 0.12 and first.values["mu_pst"] != 0.12
+    curve.write_text(curve.read_text() + "\n")  # the same rows, another version of the file
+    assert load_params(table, load_curve=curve) is not changed

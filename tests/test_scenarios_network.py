@@ -81,8 +81,7 @@ def test_scenarios_run_network_gives_every_file_the_nodes(tmp_path, monkeypatch)
 def test_a_mapping_without_the_actuators_name_is_refused_when_the_node_is_asked_for(tmp_path):
     from epc_hil.codec.database import load
 
-    matrix = load()
-    matrix.j1939.clear()  # as a mapping without [j1939.name] gives it
+    matrix = dataclasses.replace(load(), j1939={})  # as a mapping without [j1939.name] gives it
     with pytest.raises(ConfigError, match="no \\[j1939.name\\] entry"):
         run_scenario(load_scenario(EXAMPLE), matrix=matrix)
 

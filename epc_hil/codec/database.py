@@ -161,11 +161,15 @@ def _byte_field(signal) -> tuple[int, int, int] | None:
 
 def load(dbc_path: str | Path | None = None, mapping_path: str | Path | None = None) -> Matrix:
     """Read and check a DBC and its mapping (defaults: ``dbc/epc.dbc``, ``dbc/epc_mapping.toml``)."""
-    dbc_path = Path(dbc_path or DEFAULT_DBC)
-    mapping_path = Path(mapping_path or DEFAULT_MAPPING)
-    db = _read_dbc(dbc_path)
-    mapping = read_toml(mapping_path, "mapping file")
-    return _Loader(db, dbc_path, mapping, mapping_path).matrix()
+    return _read_matrix(Path(dbc_path or DEFAULT_DBC), Path(mapping_path or DEFAULT_MAPPING))
+
+
+@kept_per_version(maxsize=8, files=2)
+def _read_matrix(dbc_path: Path, mapping_path: Path) -> Matrix:
+    """The matrix of a DBC and a mapping, once per version of the two files: laying it out
+    costs milliseconds, and every emulator and reference ECU has one. ``Matrix`` is frozen
+    and only read from."""
+    return _Loader(_read_dbc(dbc_path), dbc_path, read_toml(mapping_path, "mapping file"), mapping_path).matrix()
 
 
 def _read_dbc(path: Path):

@@ -26,7 +26,7 @@ class EcuCodec(Node):
         self.signal_time = np.full(N_SIGNALS, np.nan)  # arrival time of that value
         self.status: dict[str, float | str] = {}  # newest status; run_state by its value-table name
         # Where each received message's values go: an index of the signal vector, or a status name.
-        self.slots = {name: [SIGNAL_NAMES.index(b.name) if b in m.signals else b.name for b in box.bindings]
+        self.slots = {name: [SIGNAL_NAMES.index(b.name) if b.name in SIGNAL_NAMES else b.name for b in box.bindings]
                        for name, box in self.receiver.inboxes.items()}
         # The same by inbox, split once: (value's position, signal index) and (value's position, status name).
         self._routes = {box: (tuple((k, s) for k, s in enumerate(self.slots[name]) if isinstance(s, int)),

@@ -204,8 +204,10 @@ class Transmitter:
         self._quiet_until = -math.inf
         self._t_due = -math.inf  # the time ``due`` last looked at: earlier times take the look too
         self.sent = 0
-        self._rng = np.random.default_rng(seed)
-        self._noise = self._rng.standard_normal(_NOISE_BATCH).tolist()
+        # The sensors' noise, drawn a batch at a time from the first value a message needs: most
+        # matrices have none, and a generator with its first batch costs 0.4 ms to set up.
+        self._seed, self._rng = seed, None
+        self._noise: list[float] = []
         self._noise_at = 0
         self._applied: dict[str, dict] | None = None  # the settings last applied
 
@@ -278,7 +280,9 @@ class Transmitter:
             box.slot, box.next_at = None, -math.inf
 
     def _gauss(self) -> float:
-        if self._noise_at == _NOISE_BATCH:
+        if self._noise_at == len(self._noise):
+            if self._rng is None:
+                self._rng = np.random.default_rng(self._seed)
             self._noise, self._noise_at = self._rng.standard_normal(_NOISE_BATCH).tolist(), 0
         self._noise_at += 1
         return self._noise[self._noise_at - 1]

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from epc_hil.errors import ConfigError
-from epc_hil.files import read_text, read_unit_table
+from epc_hil.files import kept_per_version, read_text, read_unit_table
 from epc_hil.paths import MODEL_DIR
 from epc_hil.plant import clutch
 from epc_hil.plant.state import VALVES
@@ -122,9 +122,7 @@ def load_params(path=None, overrides=None, load_curve=None) -> Params:
     TOML file holding only the entries to change.
     """
     table = Path(path) if path is not None else DEFAULT_TABLE
-    values, sources = _read_table(table, complete=True)
-    curve = load_curve or DEFAULT_LOAD_CURVE
-    params = _build(values, sources, *read_load_curve(curve), str(table), str(curve))
+    params = _read_params(table, load_curve or DEFAULT_LOAD_CURVE)
     if overrides is None:
         return params
     if isinstance(overrides, dict):
@@ -132,6 +130,15 @@ def load_params(path=None, overrides=None, load_curve=None) -> Params:
     extra, extra_sources = _read_table(Path(overrides), complete=False)
     merged = params.replace(**extra)
     return dataclasses.replace(merged, sources=types.MappingProxyType({**merged.sources, **extra_sources}))
+
+
+@kept_per_version(maxsize=8, files=2)
+def _read_params(table: Path, curve) -> Params:
+    """The parameter set of a table and a load curve, once per version of the two files: each
+    emulator reads them (a closed-loop run twice, for the ECU's calibration), and reading the
+    springs' curve costs a millisecond. ``Params`` is immutable."""
+    values, sources = _read_table(table, complete=True)
+    return _build(values, sources, *read_load_curve(curve), str(table), str(curve))
 
 
 def read_load_curve(path) -> tuple[np.ndarray, np.ndarray]:
