@@ -33,7 +33,7 @@ condition) is written in place of its call.
 import functools
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 from epc_hil.errors import ConfigError
@@ -64,16 +64,51 @@ class ConditionError(ConfigError):
 
 
 @dataclass(frozen=True)
+class _Code:
+    """A parsed condition as code: the statements that evaluate it (a function body of the
+    sample ``s``), the names they leave whether it holds, its margin and the values of the
+    variables in, and the objects bound to the other names they use."""
+
+    body: str
+    holds: str
+    margin: str
+    values: str  # "v1, v3, ": the values of Condition.names, in that order
+    bound: dict
+
+    def function(self, tail: str, scope: dict) -> Callable:
+        """A function of the sample ``s``: the condition's statements, then ``tail`` (function
+        body lines, of the caller's own code, where ``{holds}``, ``{margin}`` and ``{values}``
+        stand for those names), with ``scope`` bound besides the condition's names."""
+        if scope.keys() & self.bound.keys():
+            raise ValueError(f"names of the condition's code in the scope: {sorted(scope.keys() & self.bound.keys())}")
+        source = f"def f(s):\n{self.body}" + tail.format(holds=self.holds, margin=self.margin, values=self.values)
+        scope = {**self.bound, **scope}
+        exec(_compiled(source), scope)
+        return scope["f"]
+
+
+@dataclass(frozen=True)
 class Condition:
     """A compiled condition: ``holds(sample)``, ``evaluate(sample)`` (whether it holds, and
     its margin), ``reading(sample)`` (both, and the values of ``names`` in that order) and the
-    names it reads. Each is one generated function of the sample."""
+    names it reads. Each is one generated function of the sample; ``function`` makes others,
+    the condition's code followed by the caller's."""
 
     text: str
     names: tuple[str, ...]
     holds: Callable[[object], bool]
     evaluate: Callable[[object], tuple[bool, float]]
     reading: Callable[[object], tuple[bool, float, tuple[float, ...]]]
+    code: _Code = field(repr=False, compare=False)
+
+    def function(self, tail: str, **scope) -> Callable:
+        """A function of the sample ``s`` that evaluates the condition, then runs ``tail``: a
+        block of function body lines (indented four spaces) in which ``{holds}``, ``{margin}``
+        and ``{values}`` (a tuple's items, "a, b, ") stand for the condition's results, and
+        the names of ``scope`` are bound (none may be of the form the parser makes up:
+        ``c1``, ``r2``; ``_divide``, ``nan``). For a caller that does more per sample than read
+        the condition: one call instead of two, no tuple made where it needs none."""
+        return self.code.function(tail, scope)
 
 
 def _tokens(text: str) -> list[str]:
@@ -271,20 +306,14 @@ class _Parser:
             self.read[tok] = self._let(code)
         return self.read[tok]
 
-    def functions(self, h: str, m: str) -> dict:
-        """The parsed condition as the functions ``holds``, ``evaluate`` and ``reading``."""
+    def code(self, h: str, m: str) -> _Code:
         body = "".join(f"    {line}\n" for line in self.lines)
-        values = "".join(f"{self.read[n]}, " for n in self.names)
-        source = "".join(f"def {name}(s):\n{body}    return {returns}\n" for name, returns in
-                         (("holds", h), ("evaluate", f"{h}, {m}"), ("reading", f"{h}, {m}, ({values})")))
-        scope = dict(self.bound)
-        exec(_code(source), scope)
-        return {name: scope[name] for name in ("holds", "evaluate", "reading")}
+        return _Code(body, h, m, "".join(f"{self.read[n]}, " for n in self.names), dict(self.bound))
 
 
-@functools.lru_cache(maxsize=128)
-def _code(source: str):
-    """Compiled once per shape of condition: the runs of a campaign compile the same ones."""
+@functools.lru_cache(maxsize=512)
+def _compiled(source: str):
+    """Compiled once per shape of condition and use: the runs of a campaign compile the same ones."""
     return compile(source, "<condition>", "exec")
 
 
@@ -306,5 +335,7 @@ def compile_condition(text: str, resolve: Callable[[str], Value]) -> Condition:
             raise ConditionError(f"undefined variable {name!r}") from None
 
     parser = _Parser(text, checked)
-    h, m = parser.parse()
-    return Condition(text, tuple(parser.names), **parser.functions(h, m))
+    code = parser.code(*parser.parse())
+    return Condition(text, tuple(parser.names), code.function("    return {holds}\n", {}),
+                     code.function("    return {holds}, {margin}\n", {}),
+                     code.function("    return {holds}, {margin}, ({values})\n", {}), code)

@@ -134,7 +134,12 @@ class ScenarioRun:
         self.fired: dict[str, float] = {}
         self.records: list[FaultRecord] = []
         self.monitors = [Monitor(e, scenario.duration) for e in scenario.expectations]
-        self._feeding = list(self.monitors)  # the monitors a later sample may still change
+        # The monitors a later sample may still change, and of them those whose window holds
+        # the present sample: only these are fed. _turn is the next time either changes (a
+        # window opens or closes); an anchor event firing brings it forward (_regroup).
+        self._watching = list(self.monitors)
+        self._feeding: list[Monitor] = []
+        self._turn = -math.inf
         # One sample, its fields replaced at each boundary: conditions read it and keep nothing.
         none = np.zeros(0)
         self._sample = Sample(0.0, none, none, none, none, none)
@@ -246,6 +251,10 @@ class ScenarioRun:
 
     def _fire(self, event: Event, t: float, cause: str) -> None:
         self.fired[event.id] = t
+        for m in self._watching:
+            if m.exp.after == event.id:  # its window opens from now
+                m.anchor(t)
+                self._turn = -math.inf
         if event.kind is None:
             for a in [a for a in self.active if a.event.id == event.clear]:
                 self._stop(a, t, "clear", cause)
@@ -290,6 +299,8 @@ class ScenarioRun:
                 self._not_a_number(sensed, t)
         else:
             sensed = signals  # as the plant gives them: nothing writes either array after this
+        if t >= self._turn:
+            self._regroup(t)
         if self.waiting or self._feeding:
             sample = self._sample
             sample.t, sample.x, sample.u, sample.d = t, self.stepper.x, u, self.ctx.d
@@ -298,12 +309,26 @@ class ScenarioRun:
                 if event not in self.due and event.when.holds(sample):
                     self.due.append(event)
                     self.next_step = -math.inf
-            fired, listening = self.fired, True
+            listening = True
             for m in self._feeding:
-                listening = m.feed(sample, fired.get(m.exp.after)) and listening
+                listening = m.watch(sample) and listening
             if not listening:
+                self._watching = [m for m in self._watching if m.listening]
                 self._feeding = [m for m in self._feeding if m.listening]
         return sensed
+
+    def _regroup(self, t: float) -> None:
+        """The monitors whose window holds ``t``, and the next time that may change: the
+        first window to open, or the first to close, of the monitors still watching. A window
+        that has closed stays closed until its anchor fires again (``_fire``)."""
+        feeding, turn = [], math.inf
+        for m in self._watching:
+            if t < m.t_first:
+                turn = min(turn, m.t_first)
+            elif t <= m.t_last:
+                feeding.append(m)
+                turn = min(turn, m.t_last)
+        self._feeding, self._turn = feeding, turn
 
     def _not_a_number(self, sensed: np.ndarray, t: float) -> None:
         """Sensor faults that compose to inf or NaN (a gain of 1e308, then 0) end the run as a
