@@ -57,6 +57,17 @@ class Inbox:
                            b.raw_lo, b.raw_hi, b.bias, b.gain, b.si_lo, b.si_hi) for b in bindings)
         self.check = Check(message.e2e, message.cycle_time) if message.e2e is not None else None
         self.t_last: float | None = None  # arrival of the last frame applied
+        # The bits the mapped signals take in each payload integer, and the last decoded frame's
+        # bits with its values and whether one was clamped: a frame whose signals repeat it (its
+        # counter and CRC moved on; sensors and duties hold their values most periods) is not
+        # decoded again.
+        self.le_bits = self.be_bits = 0
+        for b in bindings:
+            if b.field.big_endian:
+                self.be_bits |= b.field.place(-1)
+            else:
+                self.le_bits |= b.field.place(-1)
+        self.decoded: tuple[tuple[int, int], tuple[float, ...], bool] | None = None
 
 
 class Receiver:
@@ -99,7 +110,7 @@ class Receiver:
             return NOT_FOR_US
         return hit
 
-    def receive(self, msg: can.Message, t: float) -> tuple[Inbox, list[float]] | None:
+    def receive(self, msg: can.Message, t: float) -> tuple[Inbox, tuple[float, ...]] | None:
         """The inbox and SI values (in ``inbox.bindings`` order) of a frame that passes, else None."""
         self.last_message = None
         if msg.is_error_frame or msg.is_remote_frame:
@@ -119,16 +130,21 @@ class Receiver:
             outcome = OK
         le = int.from_bytes(data, "little")
         be = int.from_bytes(data, "big") if box.big_endian else 0
-        values = []
-        for big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi in box.plan:
-            raw = ((be if big else le) >> shift) & mask
-            if signed and raw > mask >> 1:
-                raw -= mask + 1
-            if raw < lo or raw > hi:
-                raw = lo if raw < lo else hi
-                outcome = CLAMPED if outcome == OK else outcome  # frames lost say more than a clamp
-            si = (raw - bias) / gain
-            values.append(si_lo if si < si_lo else si_hi if si > si_hi else si)  # min() and max() cost more
+        bits = (le & box.le_bits, be & box.be_bits)
+        if box.decoded is None or box.decoded[0] != bits:
+            values, clamped = [], False
+            for big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi in box.plan:
+                raw = ((be if big else le) >> shift) & mask
+                if signed and raw > mask >> 1:
+                    raw -= mask + 1
+                if raw < lo or raw > hi:
+                    raw, clamped = lo if raw < lo else hi, True
+                si = (raw - bias) / gain
+                values.append(si_lo if si < si_lo else si_hi if si > si_hi else si)  # min() and max() cost more
+            box.decoded = (bits, tuple(values), clamped)
+        _, values, clamped = box.decoded
+        if clamped and outcome == OK:
+            outcome = CLAMPED  # frames lost say more than a clamp
         box.t_last = t
         self._count(outcome)
         return box, values
@@ -182,6 +198,9 @@ class Outbox:
             self.base_le &= ~mask
             self.base_be &= ~int.from_bytes(mask.to_bytes(message.length, "little"), "big")
         self.settings = TxSettings()
+        # The last values encoded without a clamp and their payload integers (before the
+        # counter): values that repeat them (most periods) are not packed again.
+        self.encoded: tuple[list | None, tuple[int, int]] = (None, (0, 0))
         self.counter = -1  # the alive counter last sent; the first frame carries 0
         self.slot: int | None = None  # index of the cycle slot last served
         self.next_at = -math.inf  # the slot cannot move on before this time (``Transmitter.due``)
@@ -298,26 +317,32 @@ class Transmitter:
             sensed.append(value)
         return sensed
 
-    def encode(self, box: Outbox, values, t: float) -> can.Message | None:
+    def encode(self, box: Outbox, values: list, t: float) -> can.Message | None:
         """The frame carrying SI ``values`` (``box.bindings`` order), or None if sending is off."""
         settings = box.settings
         if not settings.enabled:
             return None
         if box.shape is not None:
             values = self._sensed(box.shape, values)
-        le, be = box.base_le, box.base_be
-        for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, name), value in zip(box.plan, values):
-            x = value * gain + bias
-            if not lo_edge <= x < hi_edge:
-                if x != x:
-                    raise _unsendable(box, values, t)
-                x = lo if x < lo else hi
-                self.clamped_by[name] = self.clamped_by.get(name, 0) + 1
-            raw = (math.floor(x + 0.5) & mask) << shift
-            if big:
-                be |= raw
-            else:
-                le |= raw
+        if values == box.encoded[0]:
+            le, be = box.encoded[1]
+        else:
+            le, be = box.base_le, box.base_be
+            clamped = False
+            for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, name), value in zip(box.plan, values):
+                x = value * gain + bias
+                if not lo_edge <= x < hi_edge:
+                    if x != x:
+                        raise _unsendable(box, values, t)
+                    x, clamped = lo if x < lo else hi, True
+                    self.clamped_by[name] = self.clamped_by.get(name, 0) + 1
+                raw = (math.floor(x + 0.5) & mask) << shift
+                if big:
+                    be |= raw
+                else:
+                    le |= raw
+            if not clamped:  # a clamp is counted in every frame that has it
+                box.encoded = (list(values), (le, be))
         e2e = box.message.e2e
         if e2e is not None:  # the counter goes in with the signals, the CRC once the bytes are there
             box.counter = (box.counter + _COUNTER_STEP[settings.counter]) % e2e.modulus
