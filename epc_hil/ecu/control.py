@@ -109,7 +109,7 @@ class PositionController:
         self._open = np.zeros(len(VALVES), dtype=bool)  # the compiled step's choice, before its duties
         # Load the compiled code now, on a scratch state, not at a real-time run's first period.
         _command(self._s.copy(), self._p, self._open.copy(), np.zeros(len(VALVES)), 0.0, 0.0, 0.0, np.nan,
-                 U_NOMINAL, 0.0, 0.0, *self._table)
+                 U_NOMINAL, 0.0, 0.0, self._calibration)
         _duties(self._s.copy(), self._p, np.zeros(len(VALVES)), 0.0, self._open, U_NOMINAL)
 
     @property
@@ -120,6 +120,10 @@ class PositionController:
     def clutch(self, clutch: Characteristic | None) -> None:
         self._clutch = clutch
         self._table = _NO_CLUTCH if clutch is None else clutch.table
+        # The same in one array for the period step (each argument of a compiled call costs
+        # its unboxing): its five numbers, then its three columns.
+        xs, F_net, per_c, *numbers = self._table
+        self._calibration = np.concatenate((numbers, xs, F_net, per_c))
 
     def _take_mu(self, mu: float) -> None:
         """The friction coefficient the compiled step found (``Characteristic.holding``)."""
@@ -139,18 +143,14 @@ class PositionController:
     def observe(self, t: float, x_pst: float) -> None:
         """Take a fresh position sample: it updates the velocity estimate."""
         if self._x_prev is not None and t > self._t_prev:
-            self.v_est = self._filtered_rate(self.v_est, self._x_prev, x_pst, t - self._t_prev)
+            self.v_est = _filtered_rate(self.v_est, self._x_prev, x_pst, t - self._t_prev, self.params.tau_v)
         self._x_prev, self._t_prev = x_pst, t
 
     def observe_pressure(self, t: float, p_ch: float) -> None:
         """Take a fresh chamber pressure sample: it updates the pressure rate estimate."""
         if self._p_prev is not None and t > self._tp_prev:
-            self.dp_est = self._filtered_rate(self.dp_est, self._p_prev, p_ch, t - self._tp_prev)
+            self.dp_est = _filtered_rate(self.dp_est, self._p_prev, p_ch, t - self._tp_prev, self.params.tau_v)
         self._p_prev, self._tp_prev = p_ch, t
-
-    def _filtered_rate(self, estimate: float, before: float, now: float, dt: float) -> float:
-        """A rate estimate moved towards the rate of the last ``dt``, low-pass with ``tau_v``."""
-        return estimate + min(1.0, dt / self.params.tau_v) * ((now - before) / dt - estimate)
 
     def valves_for(self, t: float, x_set: float, x_pst: float, p_ch: float | None = None) -> np.ndarray:
         """Which valves to open at ``t`` (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
@@ -176,7 +176,7 @@ class PositionController:
         """The duties of ``valves_for`` at ``t``, in one compiled call."""
         md = np.zeros(len(VALVES))
         self._take_mu(_command(self._s, self._p, self._open, md, t, x_set, x_pst, _nan_if_none(p_ch), U_sup,
-                               self.v_est, self.dp_est, *self._table))
+                               self.v_est, self.dp_est, self._calibration))
         return md
 
     def release(self) -> np.ndarray:
@@ -186,6 +186,12 @@ class PositionController:
         s[MOVING] = s[BIG] = s[V_SET] = 0.0
         s[SET_T] = s[SET_X] = s[STILL_SINCE] = np.nan
         return np.zeros(len(VALVES))
+
+
+def _filtered_rate(estimate: float, before: float, now: float, dt: float, tau: float) -> float:
+    """A rate estimate moved towards the rate of the last ``dt``, low-pass with time constant ``tau``."""
+    weight = dt / tau
+    return estimate + (weight if weight < 1.0 else 1.0) * ((now - before) / dt - estimate)  # min() costs more
 
 
 def _nan_if_none(p_ch: float | None) -> float:
@@ -296,9 +302,12 @@ def _duties(s, p, md, t, open_, U_sup):
 
 
 @jit
-def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa,
-             p_amb):
-    """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``."""
+def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est, calibration):
+    """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``,
+    with the calibration's table unpacked (``PositionController._calibration``)."""
+    A, V_d, mu, kappa, p_amb = calibration[0], calibration[1], calibration[2], calibration[3], calibration[4]
+    n = (len(calibration) - 5) // 3
+    xs, F_net, per_c = calibration[5:5 + n], calibration[5 + n:5 + 2 * n], calibration[5 + 2 * n:]
     mu = _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
     _duties(s, p, md, t, open_, U_sup)
     return mu
