@@ -3,6 +3,8 @@
 Used by the reference ECU and by tests; a test host also sends its control requests here.
 """
 
+import math
+
 import can
 import numpy as np
 
@@ -22,8 +24,10 @@ class EcuCodec(Node):
         self.receiver = Receiver(m, m.signals + m.status, own)
         self.transmitter = Transmitter(m, m.inputs)
         self.host = Transmitter(m, m.control)
-        self.signals = np.full(N_SIGNALS, np.nan)  # newest valid value of each mapped signal, SI
-        self.signal_time = np.full(N_SIGNALS, np.nan)  # arrival time of that value
+        # The newest valid value of each mapped signal (SI) and its arrival time, by signal index:
+        # lists of floats, whose item writes cost less than numpy's.
+        self.signals = [math.nan] * N_SIGNALS
+        self.signal_time = [math.nan] * N_SIGNALS
         self.status: dict[str, float | str] = {}  # newest status; run_state by its value-table name
         # Where each received message's values go: an index of the signal vector, or a status name.
         self.slots = {name: [SIGNAL_NAMES.index(b.name) if b.name in SIGNAL_NAMES else b.name for b in box.bindings]
@@ -61,7 +65,7 @@ class EcuCodec(Node):
 
     def value(self, name: str) -> float:
         """Newest valid value of a plant signal by name (NaN before its first frame)."""
-        return float(self.signals[SIGNAL_NAMES.index(name)])
+        return self.signals[SIGNAL_NAMES.index(name)]
 
     def frames_due(self, t: float, duties: np.ndarray) -> list[can.Message]:
         """The command frames due at ``t`` (their GenMsgCycleTime) for duties in ``INPUT_NAMES`` order."""
