@@ -186,14 +186,16 @@ class _Parser:
         return node
 
     def expr(self):
-        return self._chain("or", self.conjunction, "or", "max")
+        return self._chain("or", self.conjunction, "or", ">")
 
     def conjunction(self):
-        return self._chain("and", self.negation, "and", "min")
+        return self._chain("and", self.negation, "and", "<")
 
-    def _chain(self, keyword, operand, join, pick):
+    def _chain(self, keyword, operand, join, better):
         """``operand (keyword operand)*``, folded left to right: every operand is evaluated, and
-        an undefined (NaN) margin on either side makes the result undefined and false."""
+        an undefined (NaN) margin on either side makes the result undefined and false. The
+        margin is the larger (``better`` ">") or the smaller ("<") of the two, as ``max`` and
+        ``min`` pick it (the second only if strictly better), without their call."""
         h, m = operand()
         while self.peek() == keyword:
             self.take()
@@ -202,7 +204,7 @@ class _Parser:
             self.lines += [f"if {m} != {m} or {m2} != {m2}:",
                            f"    {h3}, {m3} = False, nan",
                            "else:",
-                           f"    {h3}, {m3} = {h} {join} {h2}, {pick}({m}, {m2})"]
+                           f"    {h3}, {m3} = {h} {join} {h2}, {m2} if {m2} {better} {m} else {m}"]
             h, m = h3, m3
         return h, m
 

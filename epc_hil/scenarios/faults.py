@@ -288,15 +288,23 @@ class SensorGain(SensorFault):
         signals[self.i] = signals.item(self.i) * self.gain
 
 
+def _drawn(draw):
+    """The numbers of ``draw`` (a seeded generator's method), drawn 64 at a time: numpy fills
+    an array draw by draw, so they are the numbers one call each gives, in the same order, for
+    a fifth of the cost of a call."""
+    while True:
+        yield from draw(64).tolist()
+
+
 class SensorNoise(SensorFault):
     """Gaussian noise, seeded so that a run repeats exactly."""
 
     def __init__(self, signal: str, std: float, seed: int):
         super().__init__(signal)
-        self.std, self.rng = std, np.random.default_rng(seed)
+        self.std, self.normal = std, _drawn(np.random.default_rng(seed).standard_normal)
 
     def sense(self, signals, t):
-        signals[self.i] = signals.item(self.i) + self.std * self.rng.standard_normal()
+        signals[self.i] = signals.item(self.i) + self.std * next(self.normal)
 
 
 class SensorDrift(SensorFault):
@@ -339,12 +347,13 @@ class DropFrames(BusFault):
         super().__init__(message)
         if every is not None and rate is not None:
             raise FaultParamError("rate", "give every (n-th frames) or rate (at random), not both")
-        self.every, self.rate, self.rng, self.count = every or 1, rate, np.random.default_rng(seed), 0
+        self.every, self.rate, self.count = every or 1, rate, 0
+        self.uniform = _drawn(np.random.default_rng(seed).random)
 
     def _dropped(self) -> bool:
         self.count += 1
         if self.rate is not None:
-            return self.rng.random() < self.rate
+            return next(self.uniform) < self.rate
         return self.count % self.every == 0
 
     def transmit(self, ctx, frames, t):
