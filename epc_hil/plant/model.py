@@ -1,7 +1,7 @@
 """The hybrid plant model of Szimandl & Németh (2013): every hybrid item as a small compiled piece.
 
-All functions are ``numba.njit``; ``rhs`` and ``signals`` write into caller-owned arrays so a
-fixed-step loop allocates nothing. Vectors follow ``epc_hil.plant.state``; ``p`` is
+All functions are compiled with ``epc_hil.jit.kernel``; ``rhs`` and ``signals`` write into
+caller-owned arrays so a fixed-step loop allocates nothing. Vectors follow ``epc_hil.plant.state``; ``p`` is
 ``Params.p`` indexed by the constants of ``epc_hil.plant.params``.
 """
 
@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from epc_hil.errors import PlantDomainError
-from epc_hil.jit import jit, key_caches_on
+from epc_hil.jit import kernel, key_caches_on
 from epc_hil.plant import params as P
 from epc_hil.plant import state
 from epc_hil.plant.state import (
@@ -26,7 +26,7 @@ S_FLOW = state.SIGNAL_NAMES.index("r_sl")
 S_T_CH = state.SIGNAL_NAMES.index("T_ch")
 S_DIST = state.SIGNAL_NAMES.index("U_sup")
 
-@jit
+@kernel
 def u_term(md, i, U_sup, r_DS, U_BR, mode):
     """Solenoid terminal voltage U_sup - u_pws (Table 2, eqs. 47-49) under the power-stage mode."""
     if mode == P.PWS_SHORTED:
@@ -40,7 +40,7 @@ def u_term(md, i, U_sup, r_DS, U_BR, mode):
     return 0.0  # HM14,3 released
 
 
-@jit
+@kernel
 def solenoid(x, i, N, g0, R_m, mu0, d_arm):
     """Inductance L, dL/dx and magnetic force F_mg (eqs. 20-22, 38-46) for air gap g0 - x."""
     a = mu0 * math.pi * d_arm * d_arm / 4.0  # mu0 A_arm
@@ -52,7 +52,7 @@ def solenoid(x, i, N, g0, R_m, mu0, d_arm):
     return L, dL_dx, F_mg
 
 
-@jit
+@kernel
 def stop_force(x, v, x_lim1, x_lim2, c, k_stop):
     """End-stop force along +x (Tables 4, 5): stiff spring with contact damping, never pulling."""
     if x < x_lim1:
@@ -62,7 +62,7 @@ def stop_force(x, v, x_lim1, x_lim2, c, k_stop):
     return 0.0
 
 
-@jit
+@kernel
 def flow_area(x, x_lim1, d):
     """Valve flow cross section (Table 4): closed, curtain pi d x, then the seat bore."""
     lift = x - x_lim1
@@ -73,7 +73,7 @@ def flow_area(x, x_lim1, d):
     return math.pi * d * d / 4.0
 
 
-@jit
+@kernel
 def flow_function(P_ratio, kappa, P_lin):
     """psi(P) of eq. (28): sonic below P_crit (Table 3), linear above P_lin to psi(1) = 0."""
     P_crit = (2.0 / (kappa + 1.0)) ** (kappa / (kappa - 1.0))
@@ -85,13 +85,13 @@ def flow_function(P_ratio, kappa, P_lin):
     return _psi(max(P_ratio, P_crit), kappa)
 
 
-@jit
+@kernel
 def _psi(P_ratio, kappa):
     return math.sqrt(2.0 * kappa / (kappa - 1.0)
                      * (P_ratio ** (2.0 / kappa) - P_ratio ** ((kappa + 1.0) / kappa)))
 
 
-@jit
+@kernel
 def orifice_flow(p_in, T_in, p_out, A, alpha, kappa, R_gas, P_lin):
     """Mass flow from the high side ``in`` to ``out`` (eq. 28, Table 3); never negative (A6)."""
     if A <= 0.0 or alpha <= 0.0 or p_out >= p_in:
@@ -99,7 +99,7 @@ def orifice_flow(p_in, T_in, p_out, A, alpha, kappa, R_gas, P_lin):
     return alpha * A * p_in * flow_function(p_out / p_in, kappa, P_lin) / math.sqrt(R_gas * T_in)
 
 
-@jit
+@kernel
 def two_way_flow(p_a, T_a, p_b, T_b, A, alpha, p):
     """Mass flow from side a to side b, negative from b to a if reverse flow is on.
 
@@ -112,7 +112,7 @@ def two_way_flow(p_a, T_a, p_b, T_b, A, alpha, p):
     return -orifice_flow(p_b, T_b, p_a, A, alpha, kappa, R_gas, P_lin)
 
 
-@jit
+@kernel
 def load_force(x_pst, load_x, load_F, scale):
     """Clutch disc-spring centre characteristic (Fig. 3): the table, held flat beyond its ends."""
     # Bisection by hand: numba's np.interp on a scalar costs about 0.5 us, 40 times this.
@@ -132,7 +132,7 @@ def load_force(x_pst, load_x, load_F, scale):
     return scale * (load_F[lo] + w * (load_F[hi] - load_F[lo]))
 
 
-@jit
+@kernel
 def friction_force(v, F_other, F_max, m, v_stick, tau_stick):
     """Piston friction (Table 6) with Karnopp's stick band |v| <= v_stick.
 
@@ -146,19 +146,19 @@ def friction_force(v, F_other, F_max, m, v_stick, tau_stick):
     return min(max(static_friction(v, F_other, m, tau_stick), -F_max), F_max)
 
 
-@jit
+@kernel
 def static_friction(v, F_other, m, tau_stick):
     """The friction that stops the piston within tau_stick, before the F_max limit."""
     return F_other + m * v / tau_stick
 
 
-@jit
+@kernel
 def chamber_temperature(m_ch, p_ch, x_pst, p):
     """T_ch = p_ch V / (m_ch R_gas), V = V_d + x_pst A_pst (eqs. 23-27)."""
     return p_ch * (p[P.V_D] + x_pst * p[P.A_PST]) / (m_ch * p[P.R_GAS])
 
 
-@jit
+@kernel
 def valve_flow(k, x, d, p, T_ch):
     """Mass flow through valve k (eq. 50), positive in its working direction: supply to
     chamber for sl, bl; chamber to ambient for se, be. Negative where it flows back."""
@@ -169,13 +169,13 @@ def valve_flow(k, x, d, p, T_ch):
     return two_way_flow(x[P_CH], T_ch, d[P_AMB], d[T_AMB], A, p[b + P.ALPHA], p)
 
 
-@jit
+@kernel
 def leak_flow(x, d, p, T_ch):
     """Leak from the chamber to ambient through the effective area A_LEAK (a fault; 0 by default)."""
     return two_way_flow(x[P_CH], T_ch, d[P_AMB], d[T_AMB], p[P.A_LEAK], 1.0, p)
 
 
-@jit
+@kernel
 def valve_rhs(k, x, md, U_sup, p, dxdt):
     """Current, velocity and stroke rates of valve k (eqs. 13-15, 20-22, 43)."""
     b = P.VALVE_BASE + k * P.N_VALVE_P
@@ -194,7 +194,7 @@ def valve_rhs(k, x, md, U_sup, p, dxdt):
     dxdt[3 * k + X] = v
 
 
-@jit
+@kernel
 def rhs(x, u, d, p, load_x, load_F, dxdt):
     """dx/dt of the whole 16-state model (eqs. 56-77) into ``dxdt``; allocates nothing."""
     for k in range(N_VALVES):
@@ -204,7 +204,7 @@ def rhs(x, u, d, p, load_x, load_F, dxdt):
     dxdt[X_PST] = x[V_PST]
 
 
-@jit
+@kernel
 def chamber_rhs(x, d, p, dxdt):
     """Gas mass and pressure rates of the chamber into dxdt[M_CH], dxdt[P_CH].
 
@@ -226,7 +226,7 @@ def chamber_rhs(x, d, p, dxdt):
                   - kappa * p_ch * A_pst * v_pst / vol - (kappa - 1.0) * Q / vol)  # eqs. (30)-(32)
 
 
-@jit
+@kernel
 def piston_acceleration(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
     """m_pst dv/dt = F_p + F_hsp - F_dmp - F_lim - F_load - F_fr (eqs. 11-12, 33-37, Tables 5-6)."""
     F_other, F_max = piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F)
@@ -234,7 +234,7 @@ def piston_acceleration(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
     return (F_other - friction_force(v_pst, F_other, F_max, m, p[P.V_STICK], p[P.TAU_STICK])) / m
 
 
-@jit
+@kernel
 def piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
     """(F_other, F_max): every piston force but friction, and the friction's magnitude (Table 6)."""
     gauge_force = (p_ch - p_amb) * p[P.A_PST]
@@ -246,7 +246,7 @@ def piston_forces(x_pst, v_pst, p_ch, p_amb, p, load_x, load_F):
     return F_other, p[P.MU_PST] * abs(gauge_force)
 
 
-@jit
+@kernel
 def signals(x, u, d, p, load_x, load_F, out):
     """The SIGNAL_NAMES vector into ``out``: outputs (eq. 54), u_term, valve flows, T_ch, d."""
     for j in range(len(OUTPUT_STATES)):
@@ -266,7 +266,7 @@ def signals(x, u, d, p, load_x, load_F, out):
 DOMAIN_OK, DOMAIN_MASS, DOMAIN_PRESSURE, DOMAIN_TEMPERATURE = -1, N_STATES, N_STATES + 1, N_STATES + 2
 
 
-@jit
+@kernel
 def domain_violation(x, p):
     """-1 if x is inside the physical domain, else a code for ``check_domain`` to explain."""
     for k in range(N_STATES):

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from epc_hil.errors import ConfigError
-from epc_hil.jit import jit, key_caches_on
+from epc_hil.jit import kernel, key_caches_on
 from epc_hil.plant import model
 from epc_hil.plant import params as P
 from epc_hil.plant import state
@@ -75,7 +75,7 @@ TINY = np.finfo(np.float64).tiny  # below it, subnormal
 BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes are >= -1)
 
 
-@jit
+@kernel
 def _solve3(lin):
     """lin[INCR] = lin[W]^-1 lin[RATE] (Cramer's rule: cheaper than LU at this size)."""
     a11, a12, a13 = lin[W], lin[W + 1], lin[W + 2]
@@ -89,7 +89,7 @@ def _solve3(lin):
     lin[INCR + 2] = (a11 * (b3 * a22 - b2 * a32) + a12 * (b2 * a31 - b3 * a21) + b1 * c3) / det
 
 
-@jit
+@kernel
 def _stop_side(x, x_lim1, x_lim2):
     """The piece of the end-stop force (Table 4) at stroke x: -1 seat, 1 full stroke, 0 free."""
     if x < x_lim1:
@@ -99,7 +99,7 @@ def _stop_side(x, x_lim1, x_lim2):
     return 0
 
 
-@jit
+@kernel
 def _valve_at_rest(k, x, md, U_sup, p, dt, f):
     o = 3 * k
     model.valve_rhs(k, x, md, U_sup, p, f)
@@ -109,7 +109,7 @@ def _valve_at_rest(k, x, md, U_sup, p, dt, f):
     return True
 
 
-@jit
+@kernel
 def _jacobian(k, y, md, U_sup, p, f, trial, lin):
     """J of valve k at state y, whose rates are in lin[BASE], by forward differences."""
     o, J = 3 * k, JAC + 9 * k
@@ -124,7 +124,7 @@ def _jacobian(k, y, md, U_sup, p, f, trial, lin):
         trial[o + c] = y_c
 
 
-@jit
+@kernel
 def _solve_trapezoid(k, h, lin):
     """lin[INCR] = h (I - (h/2) J)^-1 lin[RATE] with valve k's J."""
     J = JAC + 9 * k
@@ -137,7 +137,7 @@ def _solve_trapezoid(k, h, lin):
         lin[INCR + j] *= h
 
 
-@jit
+@kernel
 def _valve_rates(k, y, md, U_sup, p, f, lin, at):
     o = 3 * k
     model.valve_rhs(k, y, md, U_sup, p, f)
@@ -145,7 +145,7 @@ def _valve_rates(k, y, md, U_sup, p, f, lin, at):
         lin[at + j] = f[o + j]
 
 
-@jit
+@kernel
 def _trapezoid_increment(k, x, md, U_sup, p, h, fresh, f, trial, lin):
     """lin[INCR] = h (I - (h/2) J)^-1 f(x) for valve k, J taken at x if ``fresh``; True if
     the step crosses a stop edge.
@@ -173,7 +173,7 @@ def _trapezoid_increment(k, x, md, U_sup, p, h, fresh, f, trial, lin):
     return crossed
 
 
-@jit
+@kernel
 def _valve_apply(k, x, lin):
     o = 3 * k
     for j in range(3):
@@ -182,7 +182,7 @@ def _valve_apply(k, x, lin):
         x[o + I] = 0.0  # the avalanche clamp stops at zero current (Table 2, released)
 
 
-@jit
+@kernel
 def _valve_substeps(k, x, md, U_sup, p, h, n, fresh, f, trial, lin):
     """n linearly implicit trapezoidal steps of valve k; one that reaches or leaves a stop is
     taken again in EDGE_SPLIT parts, so the impact is resolved rather than overshot."""
@@ -196,7 +196,7 @@ def _valve_substeps(k, x, md, U_sup, p, h, n, fresh, f, trial, lin):
         fresh = False
 
 
-@jit
+@kernel
 def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial, memo):
     """Advance valve k over the whole period if its armature is held on a stop.
 
@@ -250,7 +250,7 @@ def _valve_pinned_step(k, x, md, U_sup, p, dt, f, trial, memo):
     return True
 
 
-@jit
+@kernel
 def _forget_what_changed(u, d, p, dt, seen, memo):
     """Clear the memo of every valve whose inputs changed since the last period."""
     n_p = p.size
@@ -268,7 +268,7 @@ def _forget_what_changed(u, d, p, dt, seen, memo):
             memo[5 * k + HELD_SIDE] = 0.0
 
 
-@jit
+@kernel
 def _gas_substep(x, mid, d, p, H, f, acc):
     """Explicit Euler of m_ch and p_ch at the substep's middle: ``mid`` holds the valve strokes
     there, and the piston is carried there with ``acc``, its acceleration over the last substep.
@@ -287,7 +287,7 @@ def _gas_substep(x, mid, d, p, H, f, acc):
     x[P_CH] += H * f[P_CH]
 
 
-@jit
+@kernel
 def _piston_substep(x, d, p, load_x, load_F, H):
     """Implicit Euler of the piston, friction set-valued (Table 6): v = 0 while it holds.
 
@@ -313,7 +313,7 @@ def _piston_substep(x, d, p, load_x, load_F, H):
     x[X_PST] = x_pst + H * v_new
 
 
-@jit
+@kernel
 def _inputs_valid(u, d):
     """The rule of ``epc_hil.plant.profile.check_inputs``, compiled: duties in [0, 1],
     U_sup >= 0, pressures and temperatures > 0, everything finite."""
@@ -328,7 +328,7 @@ def _inputs_valid(u, d):
     return True
 
 
-@jit
+@kernel
 def _advance(w, u, d):
     """Advance the state in w by the period w[DT]; returns ``model.domain_violation`` of it,
     or BAD_INPUT, with the state untouched, if u or d make no physical sense."""
@@ -372,7 +372,7 @@ def _advance(w, u, d):
     return model.domain_violation(x, p)
 
 
-@jit
+@kernel
 def _signals(w, u, d, out):
     """``model.signals`` of the state in w: the stepper's one array in place of the four
     (x, p and the load curve) that it holds, each of which costs the call a type check."""
@@ -440,6 +440,8 @@ class RealTimeStepper(Stepper):
         return n_gas, 2 * n_half * n_gas
 
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+        if type(u) is not np.ndarray or type(d) is not np.ndarray:
+            u, d = _arrays(u, d)
         out = np.empty(state.N_SIGNALS)
         _signals(self._work, u, d, out)
         return out
@@ -447,6 +449,8 @@ class RealTimeStepper(Stepper):
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         if dt != self._dt:
             self._set_period(dt)
+        if type(u) is not np.ndarray or type(d) is not np.ndarray:
+            u, d = _arrays(u, d)
         code = _advance(self._work, u, d)
         if code == BAD_INPUT:
             check_inputs(u, d, f"advance at t = {self.t:.6f} s")
@@ -460,3 +464,9 @@ class RealTimeStepper(Stepper):
         n_gas, n_valve = self.substeps(dt)
         self._work[DT], self._work[N_GAS], self._work[N_HALF] = dt, n_gas, n_valve // (2 * n_gas)
         self._dt = dt
+
+
+def _arrays(u, d) -> tuple[np.ndarray, np.ndarray]:
+    """u and d as float64 arrays: the kernels, compiled without reference counting, cannot take
+    Python lists (numba's reflected lists need it)."""
+    return np.asarray(u, dtype=float), np.asarray(d, dtype=float)
