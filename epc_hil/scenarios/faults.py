@@ -335,8 +335,10 @@ class BusFault(Fault):
             raise FaultParamError("message", f"{self.message!r} is not a message the emulator sends ({', '.join(sorted(ctx.messages))})")
 
     def _split(self, ctx, frames):
-        mine = [f for f in frames if ctx.message_of(f) == self.message]
-        return mine, [f for f in frames if ctx.message_of(f) != self.message]
+        mine, others = [], []
+        for f in frames:
+            (mine if ctx.message_of(f) == self.message else others).append(f)
+        return mine, others
 
 
 class DropFrames(BusFault):
@@ -371,9 +373,15 @@ class DelayFrames(BusFault):
     def transmit(self, ctx, frames, t):
         mine, others = self._split(ctx, frames)
         self.held.extend((t + self.delay, f) for f in mine)
-        due = [f for when, f in self.held if when <= t + 1e-12]
-        self.held = [(when, f) for when, f in self.held if when > t + 1e-12]
-        return others + due
+        # Held in the order they came, so in the order they are due (t only grows): the
+        # frames due now are the first ones.
+        held, n = self.held, 0
+        while n < len(held) and held[n][0] <= t + 1e-12:
+            n += 1
+        if n:
+            others.extend(f for _, f in held[:n])
+            del held[:n]
+        return others
 
     def stop(self, ctx):
         ctx.released.extend(f for _, f in self.held)
