@@ -295,7 +295,10 @@ class ScenarioRun:
             sensed = signals.copy()
             for fault in self._sensing:
                 fault.sense(sensed, t)
-            if not np.isfinite(sensed).all():  # faults that overflow or meet an inf: diagnosed here
+            # Faults that overflow or meet an inf are diagnosed here. An inf or a NaN makes the
+            # sum of all no number either (a sum of finite values may overflow: numpy's test
+            # tells those apart), and the sum in Python floats costs half of numpy's test.
+            if not math.isfinite(sum(sensed.tolist())) and not np.isfinite(sensed).all():
                 self._not_a_number(sensed, t)
         else:
             sensed = signals  # as the plant gives them: nothing writes either array after this
