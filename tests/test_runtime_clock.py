@@ -37,7 +37,7 @@ def test_overrun_is_counted_and_the_grid_skips_ahead_instead_of_bursting():
     assert clock.overruns == 1
     assert clock.skipped >= 4
     # The next deadline lies ahead: the next wait really waits instead of returning late.
-    ahead = clock._deadline - clock.now()
+    ahead = clock.deadline - clock.now()
     assert 0.0 < ahead <= 0.001
 
 

@@ -56,7 +56,9 @@ class RealTimeClock:
     def start(self) -> None:
         self.epoch = time.time()
         self._t0 = _perf()
-        self._deadline = 0.0
+        # The current deadline, s since ``start``: the nominal time of the period's boundary.
+        # An attribute, not a property: the loop reads it every period.
+        self.deadline = 0.0
 
     def now(self) -> float:
         """Seconds since ``start``."""
@@ -69,14 +71,9 @@ class RealTimeClock:
         offset = self.now() - time.time()
         return lambda stamp: stamp + offset
 
-    @property
-    def deadline(self) -> float:
-        """The current deadline, s since ``start``: the nominal time of the period's boundary."""
-        return self._deadline
-
     def wait(self) -> float:
         """Block until the current deadline; the lateness of the wake-up in s."""
-        target = self._t0 + self._deadline
+        target = self._t0 + self.deadline
         rest = target - _perf() - self.spin
         if rest > 0:
             time.sleep(rest)
@@ -86,14 +83,14 @@ class RealTimeClock:
 
     def done(self) -> bool:
         """Close the period's work: move to the next deadline; True if it was an overrun."""
-        self._deadline += self.period
-        late = self.now() - self._deadline
+        self.deadline += self.period
+        late = self.now() - self.deadline
         if late <= 0:
             return False
         self.overruns += 1
         missed = int(late // self.period) + 1
         self.skipped += missed
-        self._deadline += missed * self.period
+        self.deadline += missed * self.period
         return True
 
 
@@ -116,13 +113,12 @@ class VirtualClock:
     def start(self) -> None:
         self.epoch = 0.0
         self._k = 0
+        self.deadline = 0.0  # k periods: kept as the product, not summed, so that it does not drift
         self._walls: list[float] = []  # wall-clock time of reaching deadline k0, k0 + 1, ...
         self._k0 = 0
 
     def now(self) -> float:
-        return self._k * self.period
-
-    deadline = property(now)
+        return self.deadline
 
     def wait(self) -> float:
         if len(self._walls) == 2 * self.HISTORY:
@@ -142,5 +138,6 @@ class VirtualClock:
 
     def done(self) -> bool:
         self._k += 1
+        self.deadline = self._k * self.period
         return False
 
