@@ -73,6 +73,7 @@ REST = (1e-10, 1e-10, 1e-13)
 V_PINNED = 1e-2
 TINY = np.finfo(np.float64).tiny  # below it, subnormal
 BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes are >= -1)
+_NDARRAY = np.ndarray  # what the kernels take; the test of it runs twice a period
 
 
 @kernel
@@ -440,7 +441,7 @@ class RealTimeStepper(Stepper):
         return n_gas, 2 * n_half * n_gas
 
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-        if type(u) is not np.ndarray or type(d) is not np.ndarray:
+        if u.__class__ is not _NDARRAY or d.__class__ is not _NDARRAY:  # a list, say
             u, d = _arrays(u, d)
         out = np.empty(state.N_SIGNALS)
         _signals(self._work, u, d, out)
@@ -449,7 +450,7 @@ class RealTimeStepper(Stepper):
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         if dt != self._dt:
             self._set_period(dt)
-        if type(u) is not np.ndarray or type(d) is not np.ndarray:
+        if u.__class__ is not _NDARRAY or d.__class__ is not _NDARRAY:  # a list, say
             u, d = _arrays(u, d)
         code = _advance(self._work, u, d)
         if code == BAD_INPUT:
