@@ -29,7 +29,7 @@ import numpy as np
 from epc_hil.ecu import characteristic
 from epc_hil.ecu.characteristic import Characteristic, _band_at, _holding_mu, _rest, _to_go
 from epc_hil.errors import ConfigError
-from epc_hil.jit import jit, key_caches_on
+from epc_hil.jit import kernel, key_caches_on
 from epc_hil.plant.state import VALVES
 
 SL, BL, SE, BE = (VALVES.index(v) for v in ("sl", "bl", "se", "be"))
@@ -90,7 +90,9 @@ class PositionController:
     """Chooses the open valves from the position error and drives them with peak-and-hold PWM.
 
     Each period's decision is compiled (numba): the valve choice, the prediction and the duties
-    in one call over the state array, with the characteristic's walks inlined.
+    in one call over the state array, with the characteristic's walks inlined. It allocates
+    nothing and works in the arrays passed in, so it is compiled without reference counting
+    (``jit.kernel``).
     """
 
     def __init__(self, params: ControlParams = ControlParams(), clutch: Characteristic | None = None):
@@ -198,7 +200,7 @@ def _nan_if_none(p_ch: float | None) -> float:
     return np.nan if p_ch is None else p_ch
 
 
-@jit
+@kernel
 def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
     """(where the piston is headed, friction coefficient). Without the clutch's characteristic
     (an empty table): the position predicted ``t_lead`` ahead. With it and the chamber pressure
@@ -226,7 +228,7 @@ def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, ka
     return x_ahead, mu
 
 
-@jit
+@kernel
 def _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
     """``PositionController.valves_for`` into ``open_``; returns the friction coefficient."""
     if s[SET_T] == s[SET_T] and t > s[SET_T]:
@@ -286,7 +288,7 @@ def _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, pe
     return mu
 
 
-@jit
+@kernel
 def _duties(s, p, md, t, open_, U_sup):
     """``PositionController.duties`` into ``md``."""
     md_hold = min(p[MD_PEAK], p[MD_HOLD] * U_NOMINAL / max(U_sup, 1.0))
@@ -301,7 +303,7 @@ def _duties(s, p, md, t, open_, U_sup):
         s[LAST_OPEN] = t
 
 
-@jit
+@kernel
 def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est, calibration):
     """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``,
     with the calibration's table unpacked (``PositionController._calibration``)."""
