@@ -252,10 +252,11 @@ def test_ctrl_c_stops_the_command_cleanly_with_the_partial_report(tmp_path):
 
 @pytest.mark.slow
 def test_the_campaign_bench_gives_runs_per_second_the_speedup_and_the_real_time_factor(capsys):
-    assert main(["bench", "--campaign", "--campaign-runs", "2", "--jobs", "2", "--json"]) == 0
+    assert main(["bench", "--campaign", "--campaign-runs", "2", "--campaign-pairs", "3", "--jobs", "2", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)["campaign"]
     assert r["one_worker"]["workers"] == 1 and r["n_workers"]["workers"] == 2
     assert r["speedup"] == pytest.approx(r["n_workers"]["runs_per_s"] / r["one_worker"]["runs_per_s"])
+    assert len(r["speedups"]) == 3 and r["speedup"] == sorted(r["speedups"])[1]  # the pairs' median
     rtf = r["closed_loop"]
     assert rtf["periods"] == 2001 and rtf["rtf_cpu"] == pytest.approx(rtf["sim_seconds"] / rtf["cpu_s"])
 

@@ -42,16 +42,23 @@ def realtime_factor(spec, repeats: int = 3) -> dict:
             "rtf_cpu": outcome.t_end / cpu, "rtf_wall": outcome.t_end / wall, "us_per_period_cpu": 1e6 * cpu / periods}
 
 
-def measure(runs: int = 16, jobs: int | None = None) -> dict:
+def measure(runs: int = 16, jobs: int | None = None, pairs: int = 3) -> dict:
+    """The speed-up is the median of ``pairs`` interleaved pairs (one worker, then ``jobs``):
+    a run costs a tenth of a second, so that one pair moves by a fifth with what else the
+    machine does; the pair that gave the median gives the runs per second."""
+    if runs < 1 or pairs < 1:
+        raise EpcHilError(f"the campaign bench needs at least one run and one pair, not {runs} and {pairs}")
     jobs = jobs or execute.default_jobs()
     specs = load_campaign(CAMPAIGN).runs[:runs]
     execute.warm()
-    one = throughput(specs, 1)
-    many = throughput(specs, jobs)
+    measured = sorted(((throughput(specs, 1), throughput(specs, jobs)) for _ in range(pairs)),
+                      key=lambda pair: pair[1]["runs_per_s"] / pair[0]["runs_per_s"])
+    one, many = measured[(len(measured) - 1) // 2]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     return {"campaign": str(CAMPAIGN), "one_worker": one, "n_workers": many,
-            "speedup": many["runs_per_s"] / one["runs_per_s"], "closed_loop": realtime_factor(specs[0]),
-            "load_average_1min": load}
+            "speedup": many["runs_per_s"] / one["runs_per_s"],
+            "speedups": [m["runs_per_s"] / o["runs_per_s"] for o, m in measured],
+            "closed_loop": realtime_factor(specs[0]), "load_average_1min": load}
 
 
 def report(r: dict) -> str:
@@ -60,7 +67,8 @@ def report(r: dict) -> str:
         f"campaign: {one['runs']} closed-loop runs of {r['campaign']} (load average {r['load_average_1min']:.1f})",
         f"  1 worker     {one['runs_per_s']:6.2f} runs/s ({one['wall_s']:.1f} s)",
         f"  {many['workers']} workers    {many['runs_per_s']:6.2f} runs/s ({many['wall_s']:.1f} s): "
-        f"speed-up {r['speedup']:.2f}",
+        f"speed-up {r['speedup']:.2f} (the median of {len(r['speedups'])} pairs: "
+        f"{min(r['speedups']):.2f}-{max(r['speedups']):.2f})",
         f"  one run ({rtf['run']}, {rtf['sim_seconds']:g} s): {rtf['rtf_cpu']:.1f} x real time by its CPU time "
         f"({rtf['us_per_period_cpu']:.1f} us per period), {rtf['rtf_wall']:.1f} x by the wall clock",
     ])

@@ -106,7 +106,7 @@ def _codec_text(r: dict) -> str:
 def _campaign(args: argparse.Namespace) -> dict:
     from epc_hil.campaigns import bench as campaign_bench
 
-    return campaign_bench.measure(args.campaign_runs, args.jobs)
+    return campaign_bench.measure(args.campaign_runs, args.jobs, args.campaign_pairs)
 
 
 def _campaign_text(r: dict) -> str:
@@ -175,6 +175,8 @@ def add_subparser(subparsers) -> None:
     parser.add_argument("--campaign", action="store_true", help=SECTIONS["campaign"].help)
     parser.add_argument("--campaign-runs", type=int, default=16, metavar="N",
                         help="runs of --campaign at each worker count (default 16)")
+    parser.add_argument("--campaign-pairs", type=int, default=3, metavar="N",
+                        help="interleaved pairs of --campaign (1 worker, then N) whose median speed-up is given (default 3)")
     parser.add_argument("--jobs", type=int, metavar="N", help="workers of --campaign (default: the CPU count)")
     parser.add_argument("--flood", action="store_true", help=SECTIONS["flood"].help)
     parser.add_argument("--flood-junk", type=int, default=1000, metavar="N",
