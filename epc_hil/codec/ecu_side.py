@@ -46,7 +46,7 @@ class EcuCodec(Node):
         """Take one frame from the bus; True if it updated values. Never raises."""
         return self.take(msg, t) is not None
 
-    def take(self, msg: can.Message, t: float) -> tuple[Inbox, list[float]] | None:
+    def take(self, msg: can.Message, t: float) -> tuple[Inbox, tuple[float, ...]] | None:
         """``receive``, handing out what a frame that updated values brought: its inbox and its
         SI values (``inbox.bindings`` order; ``slots`` says where each went)."""
         result = self.receiver.receive(msg, t)
