@@ -30,7 +30,7 @@ from epc_hil.runtime.bus import BusLink, NullLink, Report, bus_opener, private_c
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.hook import Component
 from epc_hil.runtime.log import FrameLog, PlantTrace, check_log_format
-from epc_hil.runtime.loop import PeriodLoop
+from epc_hil.runtime.loop import FROZEN, PeriodLoop
 from epc_hil.runtime.virtual import LockstepBus
 from epc_hil.scenarios.engine import FaultRecord, ScenarioRun, fault_event, live_scenario
 from epc_hil.scenarios.faults import FaultContext
@@ -264,10 +264,11 @@ class Emulator:
         """``seconds`` of simulated time, period by period; ``each_period(emulator)`` runs
         before each boundary (an ECU in the same thread reads what the last one sent and sends
         its command here)."""
-        for _ in range(round(seconds / self.period)):
-            if each_period is not None:
-                each_period(self)
-            self.step()
+        with FROZEN:
+            for _ in range(round(seconds / self.period)):
+                if each_period is not None:
+                    each_period(self)
+                self.step()
 
     def run_scenario(self, each_period: Callable[["Emulator"], None] | None = None) -> Outcome:
         """The scenario from its start for its duration, lock-step on the virtual clock, and
@@ -293,14 +294,15 @@ class Emulator:
         self._lockstep()
         step = self.loop.step
         try:
-            for k in range(n + 1 + boot):
-                if boot and self.t >= scenario.duration + 0.5 * self.period:
-                    break
-                if node is not None and k % every == 0:
-                    node.tick(self.t)
-                if each_period is not None:
-                    each_period(self)
-                step(k < n or complete_last)
+            with FROZEN:  # a full collection of all the process holds would cost as much as the run
+                for k in range(n + 1 + boot):
+                    if boot and self.t >= scenario.duration + 0.5 * self.period:
+                        break
+                    if node is not None and k % every == 0:
+                        node.tick(self.t)
+                    if each_period is not None:
+                        each_period(self)
+                    step(k < n or complete_last)
         except SimulationError as exc:
             self.loop.ended_by(exc)
             self._error = str(exc)

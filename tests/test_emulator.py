@@ -1,6 +1,7 @@
 """The public harness ``epc_hil.Emulator``: lock-step and real-time runs, signals by name, faults
 and requests at the period boundary, scenarios and their verdicts, components in the loop."""
 
+import gc
 import threading
 from pathlib import Path
 
@@ -162,6 +163,17 @@ def test_a_scenario_runs_lock_step_and_gives_its_verdicts():
         outcome = emulator.run_scenario()
     assert outcome.passed and outcome.verdicts and emulator.verdicts == outcome.verdicts
     assert outcome.t_end == pytest.approx(outcome.scenario.duration)
+
+
+def test_lock_step_runs_keep_what_lived_before_them_out_of_the_collectors_view():
+    """A full collection of what the start-up left costs as much CPU as a closed-loop run."""
+    path = Path(__file__).parents[1] / "scenarios" / "chamber-leak.toml"
+    frozen = []
+    with Emulator(bus=False, scenario=path) as emulator:
+        emulator.run_for(0.002, each_period=lambda e: frozen.append(gc.get_freeze_count()))
+    with Emulator(bus=False, scenario=path) as emulator:
+        emulator.run_scenario(each_period=lambda e: frozen.append(gc.get_freeze_count()))
+    assert min(frozen) > 10_000 and gc.get_freeze_count() == 0
 
 
 def test_a_real_time_scenario_is_decided_when_the_outcome_is_taken():

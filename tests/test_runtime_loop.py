@@ -353,23 +353,35 @@ def test_an_overrun_is_counted_and_the_loop_skips_the_missed_periods_instead_of_
     assert len(after) <= 6
 
 
-def test_a_real_time_run_freezes_what_lives_before_it_so_full_collections_do_not_walk_it(request):
+def _freeze_counts_during_a_run(clock, channel: str) -> list[int]:
+    link = BusLink(lambda: can.Bus(interface="virtual", channel=channel), lambda t, text: None)
+    stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
+    loop = PeriodLoop(link, PlantCodec(MATRIX, seed=0), stepper, clock)
+    seen = []
+    loop.observers.append(lambda loop: seen.append(gc.get_freeze_count()))
+    loop.run(0.005)
+    return seen
+
+
+@pytest.mark.parametrize("clock", [RealTimeClock, VirtualClock])
+def test_a_run_freezes_what_lives_before_it_so_full_collections_do_not_walk_it(request, clock):
     """A full collection during a run walks every tracked object while holding the interpreter
-    (about 100 ms after the start-up's 200,000): what lives before the clock starts is frozen
-    for the run, and given back to the collector after it."""
+    (about 100 ms after the start-up's 200,000, as much CPU as a 2 s closed-loop run): what
+    lives before the run starts is frozen for it, and given back to the collector after it."""
+    assert gc.get_freeze_count() == 0, "the test process has frozen objects of its own"
     before = [[k] for k in range(1000)]  # tracked objects alive when the run starts
-    frozen = gc.get_freeze_count()
+    during = _freeze_counts_during_a_run(clock(PERIOD), request.node.name)
+    assert len(during) == 5 and min(during) >= len(before)
+    assert gc.get_freeze_count() == 0  # thawed: its garbage can be collected
 
-    def run(clock):
-        link = BusLink(lambda: can.Bus(interface="virtual", channel=request.node.name), lambda t, text: None)
-        stepper = make_stepper("realtime", load_params(), initial_state("engaged"))
-        loop = PeriodLoop(link, PlantCodec(MATRIX, seed=0), stepper, clock)
-        seen = []
-        loop.observers.append(lambda loop: seen.append(gc.get_freeze_count()))
-        loop.run(0.005)
-        return seen
 
-    during = run(RealTimeClock(PERIOD))
-    assert len(during) == 5 and min(during) >= frozen + len(before)
-    assert gc.get_freeze_count() == frozen  # thawed: its garbage can be collected
-    assert max(run(VirtualClock(PERIOD))) == frozen  # lock-step runs have no deadlines to miss
+@pytest.mark.parametrize("clock", [RealTimeClock, VirtualClock])
+def test_a_run_leaves_a_heap_frozen_before_it_as_it_was(request, clock):
+    """A campaign's pool worker freezes what it inherited, for good: a run must not thaw it."""
+    kept = [[k] for k in range(1000)]  # frozen, and alive throughout: thawed, the count drops to 0
+    gc.freeze()
+    try:
+        assert min(_freeze_counts_during_a_run(clock(PERIOD), request.node.name)) >= len(kept)
+        assert gc.get_freeze_count() >= len(kept)
+    finally:
+        gc.unfreeze()

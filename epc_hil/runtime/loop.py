@@ -13,7 +13,6 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
-from contextlib import nullcontext
 
 import numpy as np
 
@@ -244,7 +243,7 @@ class PeriodLoop:
         end = self.stepper.t + duration - 0.5 * self.period
         next_status = status_every
         self._warm_up()
-        with _FROZEN if self.clock.realtime else nullcontext():
+        with FROZEN:
             self.clock.start()
             self._wall0 = time.perf_counter()
             self._rtf_mark = (0.0, self.stepper.t)
@@ -367,32 +366,38 @@ class PeriodLoop:
 
 
 class _FrozenHeap:
-    """While a real-time run goes on, what lived before it is out of the garbage collector's
-    view (``gc.freeze``), and back in it after (``gc.unfreeze``).
+    """While a run goes on, what lived before it is out of the garbage collector's view
+    (``gc.freeze``), and back in it after (``gc.unfreeze``).
 
     A full collection walks every tracked object of the process while holding the interpreter,
     and the start-up leaves some 200,000 of them (modules, the matrix, numba's dispatchers): one
-    full collection during a run stopped the loop, and any thread beside it, for about 100 ms.
-    Frozen, they are not walked, and a full collection looks only at what the run made. Nothing
-    is collected on entry (in a large process, a test session, that would itself stall every
-    thread for as long); garbage frozen with the rest is collected after the run. Runs at the
-    same time share one freeze, from the first one's start to the last one's end."""
+    full collection during a real-time run stopped the loop, and any thread beside it, for about
+    100 ms; in a lock-step run it cost 80 ms of CPU, as much as the whole of a 2 s closed-loop
+    run. Frozen, they are not walked, and a full collection looks only at what the run made.
+    Nothing is collected on entry (in a large process, a test session, that would itself stall
+    every thread for as long); garbage frozen with the rest is collected after the run. Runs at
+    the same time share one freeze, from the first one's start to the last one's end. A heap
+    that was frozen before (a campaign's pool worker freezes what it inherited, for good) is
+    left as it is: ``gc.unfreeze`` would let every frozen object back in."""
 
     def __init__(self):
         self._lock = threading.Lock()
         self._runs = 0
+        self._owned = False
 
     def __enter__(self):
         with self._lock:
             self._runs += 1
             if self._runs == 1:
-                gc.freeze()
+                self._owned = gc.get_freeze_count() == 0
+                if self._owned:
+                    gc.freeze()
 
     def __exit__(self, *exc):
         with self._lock:
             self._runs -= 1
-            if self._runs == 0:
+            if self._runs == 0 and self._owned:
                 gc.unfreeze()
 
 
-_FROZEN = _FrozenHeap()
+FROZEN = _FrozenHeap()
