@@ -14,7 +14,9 @@ jit = numba.njit(cache=True)
 # and decrement (some 200 a period in the plant's step) and each array passed in from Python
 # a heap block for its count: together 40 % of the time of the plant's two calls a period.
 # A function that allocates an array fails to compile with it ("NRT required but not enabled").
-kernel = numba.njit(cache=True, _nrt=False)
+# ``_nrt`` is an option numba does not document: a release without it compiles the kernels with
+# reference counting (slower by that much) rather than failing at their first call.
+kernel = numba.njit(cache=True, **({"_nrt": False} if hasattr(numba.core.cpu.CPUTargetOptions, "_nrt") else {}))
 
 
 def key_caches_on(namespace: dict, *modules: ModuleType) -> None:
