@@ -19,6 +19,7 @@ from epc_hil.solver import make_stepper
 from epc_hil.runtime.bus import BusLink
 from epc_hil.runtime.clock import RealTimeClock, VirtualClock
 from epc_hil.runtime.log import FrameLog
+from epc_hil.runtime import loop as loop_module
 from epc_hil.runtime.loop import PeriodLoop
 from epc_hil.solver.base import Stepper
 
@@ -376,10 +377,11 @@ def test_a_run_freezes_what_lives_before_it_so_full_collections_do_not_walk_it(r
 
 
 @pytest.mark.parametrize("clock", [RealTimeClock, VirtualClock])
-def test_a_run_leaves_a_heap_frozen_before_it_as_it_was(request, clock):
+def test_a_run_leaves_a_heap_frozen_for_good_as_it_was(request, monkeypatch, clock):
     """A campaign's pool worker freezes what it inherited, for good: a run must not thaw it."""
+    monkeypatch.setattr(loop_module, "FROZEN", loop_module._FrozenHeap())
     kept = [[k] for k in range(1000)]  # frozen, and alive throughout: thawed, the count drops to 0
-    gc.freeze()
+    loop_module.FROZEN.for_good()
     try:
         assert min(_freeze_counts_during_a_run(clock(PERIOD), request.node.name)) >= len(kept)
         assert gc.get_freeze_count() >= len(kept)

@@ -9,7 +9,6 @@ killed it), and an interrupted campaign returns what had finished.
 """
 
 import functools
-import gc
 import multiprocessing
 import os
 import signal
@@ -29,6 +28,7 @@ from epc_hil.plant.state import D_NOMINAL, N_INPUTS
 from epc_hil.scenarios.format import parse_scenario
 from epc_hil.scenarios.report import Outcome, verdict_json
 from epc_hil.plant.cases import initial_state
+from epc_hil.runtime.loop import FROZEN
 from epc_hil.scenarios.runner import run_scenario
 from epc_hil.solver import make_stepper
 
@@ -145,7 +145,7 @@ def _start_worker() -> None:
     # walks only what the runs made, and does not write to the pages shared with the parent
     # (here a worker's first full collection took 190 ms of CPU, a tenth of its first 16 runs;
     # frozen, all its collections over them took 10 ms).
-    gc.freeze()
+    FROZEN.for_good()
 
 
 def process_pool(jobs: int) -> ProcessPoolExecutor:

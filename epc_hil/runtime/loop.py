@@ -376,27 +376,34 @@ class _FrozenHeap:
     run. Frozen, they are not walked, and a full collection looks only at what the run made.
     Nothing is collected on entry (in a large process, a test session, that would itself stall
     every thread for as long); garbage frozen with the rest is collected after the run. Runs at
-    the same time share one freeze, from the first one's start to the last one's end. A heap
-    that was frozen before (a campaign's pool worker freezes what it inherited, for good) is
-    left as it is: ``gc.unfreeze`` would let every frozen object back in."""
+    the same time share one freeze, from the first one's start to the last one's end.
+
+    A process that keeps what lives now frozen until it ends (a campaign's pool worker, with
+    what it inherited) says so with ``for_good``: runs then leave the freeze as it is, since
+    ``gc.unfreeze`` would let every frozen object back in. (``gc.get_freeze_count`` could tell,
+    but it walks every frozen object: 18 ms in a worker, a fifth of a closed-loop run.)"""
 
     def __init__(self):
         self._lock = threading.Lock()
         self._runs = 0
-        self._owned = False
+        self._for_good = False
+
+    def for_good(self) -> None:
+        """Freeze what lives now until the process ends."""
+        with self._lock:
+            gc.freeze()
+            self._for_good = True
 
     def __enter__(self):
         with self._lock:
             self._runs += 1
-            if self._runs == 1:
-                self._owned = gc.get_freeze_count() == 0
-                if self._owned:
-                    gc.freeze()
+            if self._runs == 1 and not self._for_good:
+                gc.freeze()
 
     def __exit__(self, *exc):
         with self._lock:
             self._runs -= 1
-            if self._runs == 0 and self._owned:
+            if self._runs == 0 and not self._for_good:
                 gc.unfreeze()
 
 
