@@ -5,12 +5,13 @@ length, CRC and alive counter, and decodes the mapped signals to SI, counting ev
 outcome. ``Transmitter`` knows when each frame is due, encodes SI values, writes the alive
 counter and the CRC as the frame goes out, and offers per-message bus-fault settings.
 
-Both run every period, so each message's work is laid out at load time as tuples of plain
-numbers (cantools' general encoder would cost tens of microseconds per frame).
+Both run every period, so each message's packing and unpacking is a function generated at set-up
+with its numbers written in (cantools' general encoder would cost tens of microseconds per frame).
 """
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
@@ -51,10 +52,7 @@ class Inbox:
         self.message = message
         self.bindings = bindings
         self.big_endian = any(b.field.big_endian for b in bindings)
-        # raw = (word >> shift) & mask, two's complement if signed, clamped to [lo, hi]; si = (raw - bias) / gain,
-        # held in [si_lo, si_hi] against rounding (the loader made sure [lo, hi] decodes inside).
-        self.plan = tuple((b.field.big_endian, b.field.shift, b.field.mask, b.field.signed,
-                           b.raw_lo, b.raw_hi, b.bias, b.gain, b.si_lo, b.si_hi) for b in bindings)
+        self.unpack = _unpacker(bindings)
         self.check = Check(message.e2e, message.cycle_time) if message.e2e is not None else None
         self.t_last: float | None = None  # arrival of the last frame applied
         # The bits the mapped signals take in each payload integer, and the last decoded frame's
@@ -98,14 +96,13 @@ class Receiver:
         return sum(self.counts[k] for k in PROTECTION_ERRORS)
 
     def _find(self, msg: can.Message) -> Inbox | str | None:
+        """What a frame whose identifier and format are no message's exactly is: by PGN, or none."""
         if msg.arbitration_id >> (29 if msg.is_extended_id else 11):
             return None  # more bits than an identifier has: no frame CAN could carry
-        fd = bool(msg.is_fd)
-        hit = self._exact.get((msg.arbitration_id, msg.is_extended_id, fd))
-        if hit is not None or not (msg.is_extended_id and self._match_pgn):
-            return hit
+        if not (msg.is_extended_id and self._match_pgn):
+            return None
         pgn, destination = j1939_pgn(msg.arbitration_id)
-        hit = self._by_pgn.get((pgn, fd))
+        hit = self._by_pgn.get((pgn, bool(msg.is_fd)))
         if isinstance(hit, Inbox) and destination not in (None, J1939_GLOBAL, self.own_address):
             return NOT_FOR_US
         return hit
@@ -115,7 +112,8 @@ class Receiver:
         self.last_message = None
         if msg.is_error_frame or msg.is_remote_frame:
             return self._count(NOT_DATA)
-        box = self._find(msg)
+        # Most frames are a message's exactly (whose identifier has no more bits than it may).
+        box = self._exact.get((msg.arbitration_id, msg.is_extended_id, bool(msg.is_fd))) or self._find(msg)
         if not isinstance(box, Inbox):
             return self._count(box or UNKNOWN_ID)
         self.last_message = box.message.name
@@ -132,21 +130,13 @@ class Receiver:
         be = int.from_bytes(data, "big") if box.big_endian else 0
         bits = (le & box.le_bits, be & box.be_bits)
         if box.decoded is None or box.decoded[0] != bits:
-            values, clamped = [], False
-            for big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi in box.plan:
-                raw = ((be if big else le) >> shift) & mask
-                if signed and raw > mask >> 1:
-                    raw -= mask + 1
-                if raw < lo or raw > hi:
-                    raw, clamped = lo if raw < lo else hi, True
-                si = (raw - bias) / gain
-                values.append(si_lo if si < si_lo else si_hi if si > si_hi else si)  # min() and max() cost more
-            box.decoded = (bits, tuple(values), clamped)
+            box.decoded = (bits, *box.unpack(le, be))
         _, values, clamped = box.decoded
         if clamped and outcome == OK:
             outcome = CLAMPED  # frames lost say more than a clamp
         box.t_last = t
-        self._count(outcome)
+        self.counts[outcome] += 1  # as ``_count``, inline: this is most frames' end
+        self.last_outcome = outcome
         return box, values
 
     def reset(self) -> None:
@@ -181,9 +171,6 @@ class Outbox:
         self.arbitration_id = matrix.send_id(message)
         self.bindings = bindings
         self.big_endian = any(f.big_endian for f in message.fields)
-        # x = si * gain + bias must lie in [lo - 1/2, hi + 1/2) to round into [lo, hi] raw counts.
-        self.plan = tuple((b.gain, b.bias, b.raw_lo - 0.5, b.raw_hi + 0.5, b.raw_lo, b.raw_hi,
-                           b.field.big_endian, b.field.shift, b.field.mask, b.name) for b in bindings)
         # The sensor's noise and step, for a message that has any (most have none).
         self.shape = tuple((b.noise, b.quantum) for b in bindings) if any(b.noise or b.quantum for b in bindings) \
             else None
@@ -197,6 +184,7 @@ class Outbox:
             mask = message.e2e.counter_mask
             self.base_le &= ~mask
             self.base_be &= ~int.from_bytes(mask.to_bytes(message.length, "little"), "big")
+        self.pack = _packer(bindings, self.base_le, self.base_be)
         self.settings = TxSettings()
         # The last values encoded without a clamp and their payload integers (before the
         # counter): values that repeat them (most periods) are not packed again.
@@ -327,20 +315,10 @@ class Transmitter:
         if values == box.encoded[0]:
             le, be = box.encoded[1]
         else:
-            le, be = box.base_le, box.base_be
-            clamped = False
-            for (gain, bias, lo_edge, hi_edge, lo, hi, big, shift, mask, name), value in zip(box.plan, values):
-                x = value * gain + bias
-                if not lo_edge <= x < hi_edge:
-                    if x != x:
-                        raise _unsendable(box, values, t)
-                    x, clamped = lo if x < lo else hi, True
-                    self.clamped_by[name] = self.clamped_by.get(name, 0) + 1
-                raw = (math.floor(x + 0.5) & mask) << shift
-                if big:
-                    be |= raw
-                else:
-                    le |= raw
+            packed = box.pack(values, self.clamped_by)
+            if packed is None:
+                raise _unsendable(box, values, t)
+            le, be, clamped = packed
             if not clamped:  # a clamp is counted in every frame that has it
                 box.encoded = (list(values), (le, be))
         e2e = box.message.e2e
@@ -363,6 +341,72 @@ class Transmitter:
 def _unsendable(box: Outbox, values, t: float) -> EpcHilError:
     name, value, signal = next((b.name, v, b.field.name) for b, v in zip(box.bindings, values) if v != v)
     return EpcHilError(f"cannot send {name} = {value} in {box.message.name}.{signal} at t = {t:.6f} s")
+
+
+# Each message's packing and unpacking is one function generated at set-up from its bindings,
+# their numbers written into the code: a loop over a table of them costs several times more
+# per frame. The code is made of the loader's numbers and names only.
+
+def _unpacker(bindings: tuple[Binding, ...]) -> Callable[[int, int], tuple[tuple[float, ...], bool]]:
+    """``unpack(le, be)``: the SI values of the payload integers, and whether one was clamped.
+
+    raw = (word >> shift) & mask, two's complement if signed, clamped to [raw_lo, raw_hi]; si =
+    (raw - bias) / gain, held in [si_lo, si_hi] against rounding (the loader made sure [raw_lo,
+    raw_hi] decodes inside). Comparisons that cannot hold (an unsigned field's raw < 0, an
+    infinite SI bound) are left out.
+    """
+    lines = ["def unpack(le, be):", "    clamped = False"]
+    for k, b in enumerate(bindings):
+        f = b.field
+        lines.append(f"    raw = ({'be' if f.big_endian else 'le'} >> {f.shift}) & {f.mask}")
+        if f.signed:
+            lines.append(f"    if raw > {f.mask >> 1}:")
+            lines.append(f"        raw -= {f.mask + 1}")
+        least, most = (-(f.mask + 1) // 2, f.mask >> 1) if f.signed else (0, f.mask)
+        tests = ([f"raw < {b.raw_lo}"] if b.raw_lo > least else []) + ([f"raw > {b.raw_hi}"] if b.raw_hi < most else [])
+        if tests:
+            lines.append(f"    if {' or '.join(tests)}:")
+            lines.append(f"        raw, clamped = {b.raw_lo} if raw < {b.raw_lo} else {b.raw_hi}, True")
+        lines.append(f"    si = (raw - {b.bias!r}) / {b.gain!r}")
+        held = "si"  # min() and max() would cost more
+        if b.si_hi < math.inf:
+            held = f"{b.si_hi!r} if si > {b.si_hi!r} else {held}"
+        if b.si_lo > -math.inf:
+            held = f"{b.si_lo!r} if si < {b.si_lo!r} else {held}"
+        lines.append(f"    v{k} = {held}")
+    lines.append(f"    return ({''.join(f'v{k}, ' for k in range(len(bindings)))}), clamped")
+    return _function("\n".join(lines) + "\n", "unpack")
+
+
+def _packer(bindings: tuple[Binding, ...], base_le: int, base_be: int) -> Callable[[list, dict], tuple | None]:
+    """``pack(values, clamped_by)``: the payload integers (little- and big-endian reading) with
+    SI ``values`` (``bindings`` order) over ``base_le``/``base_be``, and whether one was clamped,
+    each clamp counted in ``clamped_by`` by plant variable; None if a value is NaN.
+
+    x = si * gain + bias must lie in [raw_lo - 1/2, raw_hi + 1/2) to round into [raw_lo, raw_hi].
+    """
+    names = "".join(f"v{k}, " for k in range(len(bindings)))
+    lines = ["def pack(values, clamped_by):", f"    {names}= values",
+             f"    le, be, clamped = {base_le}, {base_be}, False"]
+    for k, b in enumerate(bindings):
+        lines += [f"    x = v{k} * {b.gain!r} + {b.bias!r}",
+                  f"    if not {b.raw_lo - 0.5!r} <= x < {b.raw_hi + 0.5!r}:",
+                  "        if x != x:",
+                  "            return None",
+                  f"        x, clamped = {b.raw_lo} if x < {b.raw_lo} else {b.raw_hi}, True",
+                  f"        clamped_by[{b.name!r}] = clamped_by.get({b.name!r}, 0) + 1",
+                  f"    {'be' if b.field.big_endian else 'le'} |= (floor(x + 0.5) & {b.field.mask}) << {b.field.shift}"]
+    lines.append("    return le, be, clamped")
+    return _function("\n".join(lines) + "\n", "pack")
+
+
+@functools.lru_cache(maxsize=256)
+def _function(source: str, name: str) -> Callable:
+    """The function ``name`` that ``source`` defines, compiled once per process: each run's codec
+    of a matrix makes the same ones."""
+    scope = {"floor": math.floor}
+    exec(compile(source, "<codec>", "exec"), scope)
+    return scope[name]
 
 
 class Node:
