@@ -268,11 +268,9 @@ class Check:
             self.no_new = no_new if no_new < _P01_P02_COUNTER_CAP else _P01_P02_COUNTER_CAP
         if not self.valid(payload):
             return CRC_ERROR
+        # The CRC passed: judge the counter (here, not in a method of its own: this runs per frame).
         k, bit, mask = self.counter_at
-        return self.judge((payload[k] >> bit) & mask)
-
-    def judge(self, counter: int) -> str:
-        """The outcome of a frame whose CRC passed and that carries ``counter``."""
+        counter = (payload[k] >> bit) & mask
         p = self.params
         if self.last is None:
             if self.legacy:  # INITIAL: the first frame sets the reference and is applied
