@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
-from epc_hil.codec.database import Matrix, load
+from epc_hil.codec.database import STATUS_NAMES, Matrix, load
 from epc_hil.codec.frames import Node, Receiver, Transmitter
 from epc_hil.errors import EpcHilError
 from epc_hil.plant.state import INPUT_NAMES, N_INPUTS, SIGNAL_NAMES
@@ -43,7 +43,9 @@ class PlantCodec(Node):
         # Per received message, worked out once: which of its values are duties, as (value's
         # position, index of the duties) pairs (None if it carries none), the other command
         # messages, and where its control request and event id lie among its values (or -1).
-        duties = {name: tuple((k, INPUT_NAMES.index(b.name)) for k, b in enumerate(box.bindings) if b in m.inputs)
+        # A binding's section is told by its name: each section has its own names.
+        duties = {name: tuple((k, INPUT_NAMES.index(b.name)) for k, b in enumerate(box.bindings)
+                              if b.name in INPUT_NAMES)
                   for name, box in self.receiver.inboxes.items()}
         self._command_boxes = tuple(box for name, box in self.receiver.inboxes.items() if duties[name])
         self._routes = {}
@@ -56,15 +58,18 @@ class PlantCodec(Node):
         # sure a message carries one kind only).
         self._sources = {}
         for name, box in self.transmitter.outboxes.items():
-            carries_status = box.bindings[0] in m.status
+            carries_status = box.bindings[0].name in STATUS_NAMES
             self._sources[name] = ([b.name if carries_status else SIGNAL_NAMES.index(b.name)
                                     for b in box.bindings], carries_status)
         self._run_states = {v: k for k, v in m.choices.get("run_state", {}).items()}
         self._requests = m.choices.get("request", {})
-        # The duties handed out by ``command``: a new vector for each command applied, never
+        # The duties handed out by ``command``: a new vector for each new command applied, never
         # written after, so that both callers of a period may hold it without a copy.
         self._u = self._off = np.zeros(N_INPUTS)
         self._duties = [0.0] * N_INPUTS  # ``_u`` as a list, to build the next one from
+        # The values ``_duties`` were last built from: the receiver hands out the same tuple for
+        # frames whose values repeat (most command frames), whose duties are then in place.
+        self._applied: tuple[float, ...] | None = None
         self._t_valid: float | None = None  # arrival of the oldest of the command messages' newest frames
         self._timed_out = True
         self.timeouts = 0
@@ -91,10 +96,11 @@ class PlantCodec(Node):
         box, values = result
         to_duties, others, k_request, k_event = self._routes[box.message.name]
         if to_duties is not None:
-            duties = self._duties.copy()  # plain floats: numpy's item writes cost more than one array
-            for k, slot in to_duties:
-                duties[slot] = values[k]
-            self._duties, self._u = duties, np.array(duties)
+            if values is not self._applied:
+                duties = self._duties.copy()  # plain floats: numpy's item writes cost more than one array
+                for k, slot in to_duties:
+                    duties[slot] = values[k]
+                self._duties, self._u, self._applied = duties, np.array(duties), values
             t_valid = t  # the command is as old as the oldest of its messages' newest frames
             for other in others:
                 if other.t_last is None:
@@ -210,7 +216,7 @@ class PlantCodec(Node):
 
         Frame counts, timeout events and the bus-fault settings are kept: they belong to the run.
         """
-        self._u, self._duties, self._t_valid = self._off, [0.0] * N_INPUTS, None
+        self._u, self._duties, self._applied, self._t_valid = self._off, [0.0] * N_INPUTS, None, None
         self._timed_out = True
         self.receiver.reset()
         self.transmitter.reset()
