@@ -83,6 +83,9 @@ _FIELDS = [f.name for f in fields(ControlParams)]
 # it was opened at rest, when a valve was last open, the last prediction, when each open valve opened.
 SET_T, SET_X, V_SET, MOVING, STILL_SINCE, BIG, BIG_AT_REST, LAST_OPEN, AHEAD, OPENED_AT = range(10)
 N_STATE = OPENED_AT + len(VALVES)
+# Where the clutch's calibration starts in the array of the tuning's fields that the compiled
+# code takes (``PositionController._p``): its five numbers, then its three columns.
+CLUTCH = len(_FIELDS)
 _NO_CLUTCH = (np.empty(0), np.empty(0), np.empty(0), 0.0, 0.0, 0.0, 0.0, 0.0)  # ``Characteristic.table`` of none
 
 
@@ -90,14 +93,13 @@ class PositionController:
     """Chooses the open valves from the position error and drives them with peak-and-hold PWM.
 
     Each period's decision is compiled (numba): the valve choice, the prediction and the duties
-    in one call over the state array, with the characteristic's walks inlined. It allocates
-    nothing and works in the arrays passed in, so it is compiled without reference counting
-    (``jit.kernel``).
+    in one call over the state array and one array of the tuning and the clutch's calibration,
+    with the characteristic's walks inlined. It allocates nothing and works in the arrays
+    passed in, so it is compiled without reference counting (``jit.kernel``).
     """
 
     def __init__(self, params: ControlParams = ControlParams(), clutch: Characteristic | None = None):
         self.params = params
-        self._p = np.array(astuple(params), dtype=float)
         self.clutch = clutch
         self._p_prev: float | None = None
         self._tp_prev = 0.0
@@ -111,8 +113,9 @@ class PositionController:
         self._open = np.zeros(len(VALVES), dtype=bool)  # the compiled step's choice, before its duties
         # Load the compiled code now, on a scratch state, not at a real-time run's first period.
         _command(self._s.copy(), self._p, self._open.copy(), np.zeros(len(VALVES)), 0.0, 0.0, 0.0, np.nan,
-                 U_NOMINAL, 0.0, 0.0, self._calibration)
+                 U_NOMINAL, 0.0, 0.0)
         _duties(self._s.copy(), self._p, np.zeros(len(VALVES)), 0.0, self._open, U_NOMINAL)
+        _release(self._s.copy())
 
     @property
     def clutch(self) -> Characteristic | None:
@@ -121,11 +124,10 @@ class PositionController:
     @clutch.setter
     def clutch(self, clutch: Characteristic | None) -> None:
         self._clutch = clutch
-        self._table = _NO_CLUTCH if clutch is None else clutch.table
-        # The same in one array for the period step (each argument of a compiled call costs
-        # its unboxing): its five numbers, then its three columns.
-        xs, F_net, per_c, *numbers = self._table
-        self._calibration = np.concatenate((numbers, xs, F_net, per_c))
+        # What the compiled code takes, in one array (each argument of a compiled call costs
+        # its unboxing): the tuning (ControlParams' fields), then the calibration from CLUTCH on.
+        xs, F_net, per_c, *numbers = _NO_CLUTCH if clutch is None else clutch.table
+        self._p = np.concatenate((astuple(self.params), numbers, xs, F_net, per_c))
 
     def _take_mu(self, mu: float) -> None:
         """The friction coefficient the compiled step found (``Characteristic.holding``)."""
@@ -158,12 +160,12 @@ class PositionController:
         """Which valves to open at ``t`` (bool, VALVES order) to bring ``x_pst`` to ``x_set``."""
         open_ = np.zeros(len(VALVES), dtype=bool)
         self._take_mu(_valves_for(self._s, self._p, open_, t, x_set, x_pst, _nan_if_none(p_ch),
-                                  self.v_est, self.dp_est, *self._table))
+                                  self.v_est, self.dp_est))
         return open_
 
     def ahead(self, t: float, x_pst: float, p_ch: float | None = None) -> float:
         """Where the piston is headed (``_ahead``)."""
-        x_ahead, mu = _ahead(self._s, self._p, t, x_pst, _nan_if_none(p_ch), self.v_est, self.dp_est, *self._table)
+        x_ahead, mu = _ahead(self._s, self._p, t, x_pst, _nan_if_none(p_ch), self.v_est, self.dp_est)
         self._take_mu(mu)
         return x_ahead
 
@@ -178,15 +180,12 @@ class PositionController:
         """The duties of ``valves_for`` at ``t``, in one compiled call."""
         md = np.zeros(len(VALVES))
         self._take_mu(_command(self._s, self._p, self._open, md, t, x_set, x_pst, _nan_if_none(p_ch), U_sup,
-                               self.v_est, self.dp_est, self._calibration))
+                               self.v_est, self.dp_est))
         return md
 
     def release(self) -> np.ndarray:
         """Close every valve and forget the motion state; returns the all-zero duties."""
-        s = self._s
-        s[OPENED_AT:] = np.nan
-        s[MOVING] = s[BIG] = s[V_SET] = 0.0
-        s[SET_T] = s[SET_X] = s[STILL_SINCE] = np.nan
+        _release(self._s)
         return np.zeros(len(VALVES))
 
 
@@ -201,12 +200,23 @@ def _nan_if_none(p_ch: float | None) -> float:
 
 
 @kernel
-def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+def _calibration(p):
+    """The clutch's calibration in ``p`` (``PositionController._p``), as ``Characteristic.table``
+    gives it; its columns are views."""
+    A, V_d, mu, kappa, p_amb = p[CLUTCH], p[CLUTCH + 1], p[CLUTCH + 2], p[CLUTCH + 3], p[CLUTCH + 4]
+    k = CLUTCH + 5
+    n = (len(p) - k) // 3
+    return p[k:k + n], p[k + n:k + 2 * n], p[k + 2 * n:], A, V_d, mu, kappa, p_amb
+
+
+@kernel
+def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est):
     """(where the piston is headed, friction coefficient). Without the clutch's characteristic
     (an empty table): the position predicted ``t_lead`` ahead. With it and the chamber pressure
     (not NaN): where the piston comes to rest once the valves have closed, with the air that
     still flows in while they close (``t_flow`` after the last open command, at the rate the
     pressure changes less what the piston's motion accounts for, eq. 30)."""
+    xs, F_net, per_c, A, V_d, mu, kappa, p_amb = _calibration(p)
     x_lead = x_pst + v_est * p[T_LEAD]
     x_ahead = x_lead
     if len(xs) > 0 and p_ch == p_ch:
@@ -229,12 +239,13 @@ def _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, ka
 
 
 @kernel
-def _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb):
+def _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est):
     """``PositionController.valves_for`` into ``open_``; returns the friction coefficient."""
+    xs, F_net, per_c, A, V_d, mu, kappa, p_amb = _calibration(p)
     if s[SET_T] == s[SET_T] and t > s[SET_T]:
         s[V_SET] = (x_set - s[SET_X]) / (t - s[SET_T])
     s[SET_T], s[SET_X] = t, x_set
-    x_ahead, mu = _ahead(s, p, t, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
+    x_ahead, mu = _ahead(s, p, t, x_pst, p_ch, v_est, dp_est)
     error = x_set - x_ahead
     band = p[BAND_STOP] if s[MOVING] != 0 else p[BAND_START]
     v_set = s[V_SET]
@@ -304,13 +315,17 @@ def _duties(s, p, md, t, open_, U_sup):
 
 
 @kernel
-def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est, calibration):
-    """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``,
-    with the calibration's table unpacked (``PositionController._calibration``)."""
-    A, V_d, mu, kappa, p_amb = calibration[0], calibration[1], calibration[2], calibration[3], calibration[4]
-    n = (len(calibration) - 5) // 3
-    xs, F_net, per_c = calibration[5:5 + n], calibration[5 + n:5 + 2 * n], calibration[5 + 2 * n:]
-    mu = _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est, xs, F_net, per_c, A, V_d, mu, kappa, p_amb)
+def _release(s):
+    """``PositionController.release`` of the state."""
+    s[OPENED_AT:] = np.nan
+    s[MOVING] = s[BIG] = s[V_SET] = 0.0
+    s[SET_T] = s[SET_X] = s[STILL_SINCE] = np.nan
+
+
+@kernel
+def _command(s, p, open_, md, t, x_set, x_pst, p_ch, U_sup, v_est, dp_est):
+    """``PositionController.command``: ``_valves_for`` into ``open_``, then ``_duties`` into ``md``."""
+    mu = _valves_for(s, p, open_, t, x_set, x_pst, p_ch, v_est, dp_est)
     _duties(s, p, md, t, open_, U_sup)
     return mu
 

@@ -89,9 +89,10 @@ class ClutchEcu:
     def step(self, t: float) -> np.ndarray:
         """The duty cycles (VALVES order) to command at ``t``."""
         self.watch.tick(t)
-        if self.fault is not None:
+        fault = self.watch.fault
+        if fault is not None:
             if self.phase != "fault":
-                self._say(t, f"FAULT {self.fault}: all valves de-energised")
+                self._say(t, f"FAULT {fault}: all valves de-energised")
                 self.phase = "fault"
             return self.tracker.release()
         if "x_pst" not in self.seen or "p_ch" not in self.seen:
