@@ -9,7 +9,7 @@ import can
 import numpy as np
 
 from epc_hil.codec.database import Matrix, load
-from epc_hil.codec.frames import Inbox, Node, Receiver, Transmitter
+from epc_hil.codec.frames import Inbox, Node, Outbox, Receiver, Transmitter
 from epc_hil.errors import EpcHilError
 from epc_hil.plant.state import INPUT_NAMES, N_SIGNALS, SIGNAL_NAMES
 
@@ -36,9 +36,12 @@ class EcuCodec(Node):
         self._routes = {box: (tuple((k, s) for k, s in enumerate(self.slots[name]) if isinstance(s, int)),
                               tuple((k, s) for k, s in enumerate(self.slots[name]) if not isinstance(s, int)))
                         for name, box in self.receiver.inboxes.items()}
-        # Each command message with the duties it carries (indices in ``INPUT_NAMES``).
-        self._commands = {box: [INPUT_NAMES.index(b.name) for b in box.bindings]
-                          for box in self.transmitter.outboxes.values()}
+        # Each command message with the duties it carries (indices in ``INPUT_NAMES``), or None
+        # when it carries them all in that order: it takes the duties' list as it is.
+        self._commands: dict[Outbox, list[int] | None] = {}
+        for box in self.transmitter.outboxes.values():
+            duties = [INPUT_NAMES.index(b.name) for b in box.bindings]
+            self._commands[box] = None if duties == list(range(len(INPUT_NAMES))) else duties
         self._run_states = m.choices.get("run_state", {})
         self._requests = {v: k for k, v in m.choices.get("request", {}).items()}
 
@@ -90,7 +93,8 @@ class EcuCodec(Node):
         encode, commands = self.transmitter.encode, self._commands
         frames = []
         for box in boxes:
-            frame = encode(box, [duties[k] for k in commands[box]], t)
+            order = commands[box]
+            frame = encode(box, duties if order is None else [duties[k] for k in order], t)
             if frame is not None:
                 frames.append(frame)
         return frames
