@@ -1,17 +1,21 @@
 """The reference ECU's logic on its own: valve choice, peak and hold, the shift sequence, the
-fault watch and the program file."""
+fault watch, the program file, and what its node hands it of each frame."""
 
 import itertools
 
 import numpy as np
 import pytest
 
+from epc_hil.codec.ecu_side import EcuCodec
+from epc_hil.codec.plant_side import PlantCodec
 from epc_hil.ecu.control import BE, BL, SE, SL, ControlParams, PositionController
 from epc_hil.ecu.controller import ClutchEcu
+from epc_hil.ecu.node import EcuNode
 from epc_hil.ecu.program import Step, load_program
 from epc_hil.ecu.shift import GearShift, ShiftParams
 from epc_hil.ecu.watch import FaultWatch, WatchParams
 from epc_hil.errors import ConfigError
+from epc_hil.plant.state import N_SIGNALS, SIGNAL_NAMES
 
 MM = 1e-3
 
@@ -351,3 +355,34 @@ def test_one_compiled_command_is_the_valve_choice_then_its_duties(springs):
         assert one._s.tobytes() == two._s.tobytes() and one.clutch.mu == two.clutch.mu
         opened += md.any()
     assert 50 < opened < 350, opened  # both valve choices and closed valves were compared
+
+
+class _Listening(ClutchEcu):
+    """A ClutchEcu that keeps a copy of every sensor frame's values it is handed."""
+
+    def __init__(self):
+        super().__init__([])
+        self.heard = []
+
+    def sensors(self, t, values, message=""):
+        self.heard.append((message, dict(values)))
+        super().sensors(t, values, message)
+
+
+def test_node_hands_the_ecu_each_frames_values_whether_they_repeat_the_last_or_not():
+    plant, twin, ecu = PlantCodec(), EcuCodec(), _Listening()
+    node = EcuNode(None, ecu, EcuCodec())
+    one, other = np.linspace(1.0, 2.0, N_SIGNALS), np.linspace(1.5, 2.5, N_SIGNALS)
+    for s, p_ch, x_pst in ((one, 2e5, 3 * MM), (other, 5e5, 9 * MM)):
+        s[SIGNAL_NAMES.index("p_ch")], s[SIGNAL_NAMES.index("x_pst")] = p_ch, x_pst
+    expected = []
+    for period in range(60):
+        s = other if period % 20 >= 10 else one  # ten periods of values that repeat, then others
+        for frame in plant.frames_due(period * 1e-3, s, {"run_state": 1}):
+            node.receive(period * 1e-3, frame)
+            box, values = twin.take(frame, period * 1e-3)
+            expected.append((box.message.name, {SIGNAL_NAMES[slot]: v for v, slot in zip(values, twin.slots[box.message.name])
+                                                if isinstance(slot, int)}))
+    assert ecu.heard == expected
+    assert len({tuple(values.values()) for message, values in expected if message == "EPC_Chamber"}) == 2
+    assert ecu.seen == {name: v for _, values in expected for name, v in values.items()}

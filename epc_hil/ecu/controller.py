@@ -68,7 +68,8 @@ class ClutchEcu:
         return self.fault is not None or (self._next == len(self.program) and self._shift is None)
 
     def sensors(self, t: float, values: dict[str, float], message: str = "") -> None:
-        """A valid sensor frame ``message`` with its values (SI, plant signal names)."""
+        """A valid sensor frame ``message`` with its values (SI, plant signal names), neither kept
+        nor changed (the node hands the same dict again for a frame that repeats the values)."""
         self.seen.update(values)
         self.watch.sensors(t, values, message)
         if "x_pst" in values:

@@ -37,6 +37,9 @@ class EcuNode:
         self._carried = {box: (name, tuple((k, SIGNAL_NAMES[s]) for k, s in enumerate(slots[name])
                                            if isinstance(s, int)))
                          for name, box in self.codec.receiver.inboxes.items()}
+        # Each inbox's last values and the ECU's dict of them. The receiver hands out the same
+        # tuple again when a frame's values repeat the last one's (most do): so the dict too.
+        self._sensed: dict = {}
         # With ``network``, a J1939 node (when the mapping gives the ECU a NAME): it claims its
         # address before it commands, reads the actuator's DM1, found by the actuator's NAME,
         # and answers requests for its command messages.
@@ -63,7 +66,10 @@ class EcuNode:
         if taken is not None:
             box, values = taken
             message, carried = self._carried[box]
-            self.ecu.sensors(t, {name: values[k] for k, name in carried}, message)
+            sensed = self._sensed.get(box)
+            if sensed is None or sensed[0] is not values:
+                sensed = self._sensed[box] = values, {name: values[k] for k, name in carried}
+            self.ecu.sensors(t, sensed[1], message)
             return
         # Each frame ends in exactly one outcome, the receiver's last.
         outcome = self.codec.receiver.last_outcome
