@@ -260,15 +260,17 @@ class Transmitter:
         forward = self._t_due <= t  # then only the slots whose next start has come can have moved on
         due = []
         quiet_until = math.inf
+        origin = self.origin
         for box in self._cyclic:
             if not forward or t >= box.next_at:
                 phase, cycle = box.message.phase, box.message.cycle_time
-                slot = math.floor((t - self.origin - phase + _SLOT_EPS) / cycle)
+                slot = math.floor((t - origin - phase + _SLOT_EPS) / cycle)
                 if slot != box.slot and slot >= 0:
                     box.slot = slot
                     due.append(box)
-                next_at = self.origin + phase + (max(slot, -1) + 1) * cycle - _SLOT_EPS  # the next slot's start
-                box.next_at = next_at - _LOOK_MARGIN * (1.0 + abs(next_at))
+                # The next slot's start (slot 0's before the first); conditionals cost less than max() and abs().
+                next_at = origin + phase + (slot + 1 if slot >= 0 else 0) * cycle - _SLOT_EPS
+                box.next_at = next_at - _LOOK_MARGIN * (1.0 + (next_at if next_at >= 0.0 else -next_at))
             if box.next_at < quiet_until:
                 quiet_until = box.next_at
         self._t_due, self._quiet_until = t, quiet_until
