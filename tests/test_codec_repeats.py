@@ -77,3 +77,18 @@ def test_a_values_list_changed_after_its_frame_went_out_is_packed_again():
     values[0] = 0.25
     _, decoded = plant.receiver.receive(ecu.transmitter.encode(box, values, 0.005), 0.005)
     assert decoded == (0.25, 0.0, 0.0, 0.0)
+
+
+def test_a_command_repeating_the_last_one_after_a_reset_gives_its_duties_again():
+    ecu, plant = EcuCodec(), PlantCodec()
+    duties = [0.5, 0.25, 0.0, 0.75]
+    for k in range(3):
+        for frame in ecu.command_frames(np.array(duties), k * 5e-3):
+            plant.receive(frame, k * 5e-3)
+    assert plant.command(0.011)[0].tolist() == duties
+    plant.reset()  # a power cycle: no command until the next frame
+    assert plant.command(0.012)[0].tolist() == [0.0] * 4
+    for frame in ecu.command_frames(np.array(duties), 0.015):  # the same values again
+        plant.receive(frame, 0.015)
+    u, timed_out = plant.command(0.016)
+    assert u.tolist() == duties and not timed_out
