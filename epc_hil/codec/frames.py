@@ -52,7 +52,8 @@ class Inbox:
         self.message = message
         self.bindings = bindings
         self.big_endian = any(b.field.big_endian for b in bindings)
-        self.unpack = _unpacker(bindings)
+        self.unpack = _unpacker(tuple((b.field.big_endian, b.field.shift, b.field.mask, b.field.signed, b.raw_lo,
+                                       b.raw_hi, b.bias, b.gain, b.si_lo, b.si_hi) for b in bindings))
         self.check = Check(message.e2e, message.cycle_time) if message.e2e is not None else None
         self.t_last: float | None = None  # arrival of the last frame applied
         # The bits the mapped signals take in each payload integer, and the last decoded frame's
@@ -184,7 +185,8 @@ class Outbox:
             mask = message.e2e.counter_mask
             self.base_le &= ~mask
             self.base_be &= ~int.from_bytes(mask.to_bytes(message.length, "little"), "big")
-        self.pack = _packer(bindings, self.base_le, self.base_be)
+        self.pack = _packer(tuple((b.gain, b.bias, b.raw_lo, b.raw_hi, b.field.big_endian, b.field.shift,
+                                   b.field.mask, b.name) for b in bindings), self.base_le, self.base_be)
         self.settings = TxSettings()
         # The last values encoded without a clamp and their payload integers (before the
         # counter): values that repeat them (most periods) are not packed again.
@@ -345,12 +347,19 @@ def _unsendable(box: Outbox, values, t: float) -> EpcHilError:
     return EpcHilError(f"cannot send {name} = {value} in {box.message.name}.{signal} at t = {t:.6f} s")
 
 
-# Each message's packing and unpacking is one function generated at set-up from its bindings,
-# their numbers written into the code: a loop over a table of them costs several times more
-# per frame. The code is made of the loader's numbers and names only.
+# Each message's packing and unpacking is one function generated at set-up from its bindings'
+# numbers, written into the code: a loop over a table of them costs several times more per
+# frame. The code is made of the loader's numbers and names only. A function is made once per
+# process for its numbers (writing them out costs more than the rest of a codec's set-up), so
+# numbers that compare equal share it: the loader's are integers (raw counts, bits) and floats
+# (gains and biases from divisions, SI bounds from INPUT_DOMAIN or infinite), and the one
+# such pair they can form, a bias of 0.0 or -0.0, gives the same raw counts and SI values.
 
-def _unpacker(bindings: tuple[Binding, ...]) -> Callable[[int, int], tuple[tuple[float, ...], bool]]:
-    """``unpack(le, be)``: the SI values of the payload integers, and whether one was clamped.
+@functools.lru_cache(maxsize=256)
+def _unpacker(plan: tuple[tuple, ...]) -> Callable[[int, int], tuple[tuple[float, ...], bool]]:
+    """``unpack(le, be)``: the SI values of the payload integers, and whether one was clamped,
+    for a plan of (big_endian, shift, mask, signed, raw_lo, raw_hi, bias, gain, si_lo, si_hi)
+    per binding.
 
     raw = (word >> shift) & mask, two's complement if signed, clamped to [raw_lo, raw_hi]; si =
     (raw - bias) / gain, held in [si_lo, si_hi] against rounding (the loader made sure [raw_lo,
@@ -358,54 +367,53 @@ def _unpacker(bindings: tuple[Binding, ...]) -> Callable[[int, int], tuple[tuple
     infinite SI bound) are left out.
     """
     lines = ["def unpack(le, be):", "    clamped = False"]
-    for k, b in enumerate(bindings):
-        f = b.field
-        lines.append(f"    raw = ({'be' if f.big_endian else 'le'} >> {f.shift}) & {f.mask}")
-        if f.signed:
-            lines.append(f"    if raw > {f.mask >> 1}:")
-            lines.append(f"        raw -= {f.mask + 1}")
-        least, most = (-(f.mask + 1) // 2, f.mask >> 1) if f.signed else (0, f.mask)
-        tests = ([f"raw < {b.raw_lo}"] if b.raw_lo > least else []) + ([f"raw > {b.raw_hi}"] if b.raw_hi < most else [])
+    for k, (big, shift, mask, signed, lo, hi, bias, gain, si_lo, si_hi) in enumerate(plan):
+        lines.append(f"    raw = ({'be' if big else 'le'} >> {shift}) & {mask}")
+        if signed:
+            lines.append(f"    if raw > {mask >> 1}:")
+            lines.append(f"        raw -= {mask + 1}")
+        least, most = (-(mask + 1) // 2, mask >> 1) if signed else (0, mask)
+        tests = ([f"raw < {lo}"] if lo > least else []) + ([f"raw > {hi}"] if hi < most else [])
         if tests:
             lines.append(f"    if {' or '.join(tests)}:")
-            lines.append(f"        raw, clamped = {b.raw_lo} if raw < {b.raw_lo} else {b.raw_hi}, True")
-        lines.append(f"    si = (raw - {b.bias!r}) / {b.gain!r}")
+            lines.append(f"        raw, clamped = {lo} if raw < {lo} else {hi}, True")
+        lines.append(f"    si = (raw - {bias!r}) / {gain!r}")
         held = "si"  # min() and max() would cost more
-        if b.si_hi < math.inf:
-            held = f"{b.si_hi!r} if si > {b.si_hi!r} else {held}"
-        if b.si_lo > -math.inf:
-            held = f"{b.si_lo!r} if si < {b.si_lo!r} else {held}"
+        if si_hi < math.inf:
+            held = f"{si_hi!r} if si > {si_hi!r} else {held}"
+        if si_lo > -math.inf:
+            held = f"{si_lo!r} if si < {si_lo!r} else {held}"
         lines.append(f"    v{k} = {held}")
-    lines.append(f"    return ({''.join(f'v{k}, ' for k in range(len(bindings)))}), clamped")
+    lines.append(f"    return ({''.join(f'v{k}, ' for k in range(len(plan)))}), clamped")
     return _function("\n".join(lines) + "\n", "unpack")
 
 
-def _packer(bindings: tuple[Binding, ...], base_le: int, base_be: int) -> Callable[[list, dict], tuple | None]:
+@functools.lru_cache(maxsize=256)
+def _packer(plan: tuple[tuple, ...], base_le: int, base_be: int) -> Callable[[list, dict], tuple | None]:
     """``pack(values, clamped_by)``: the payload integers (little- and big-endian reading) with
-    SI ``values`` (``bindings`` order) over ``base_le``/``base_be``, and whether one was clamped,
-    each clamp counted in ``clamped_by`` by plant variable; None if a value is NaN.
+    SI ``values`` over ``base_le``/``base_be``, and whether one was clamped, each clamp counted in
+    ``clamped_by`` by plant variable; None if a value is NaN. The plan has (gain, bias, raw_lo,
+    raw_hi, big_endian, shift, mask, name) per value.
 
     x = si * gain + bias must lie in [raw_lo - 1/2, raw_hi + 1/2) to round into [raw_lo, raw_hi].
     """
-    names = "".join(f"v{k}, " for k in range(len(bindings)))
+    names = "".join(f"v{k}, " for k in range(len(plan)))
     lines = ["def pack(values, clamped_by):", f"    {names}= values",
              f"    le, be, clamped = {base_le}, {base_be}, False"]
-    for k, b in enumerate(bindings):
-        lines += [f"    x = v{k} * {b.gain!r} + {b.bias!r}",
-                  f"    if not {b.raw_lo - 0.5!r} <= x < {b.raw_hi + 0.5!r}:",
+    for k, (gain, bias, lo, hi, big, shift, mask, name) in enumerate(plan):
+        lines += [f"    x = v{k} * {gain!r} + {bias!r}",
+                  f"    if not {lo - 0.5!r} <= x < {hi + 0.5!r}:",
                   "        if x != x:",
                   "            return None",
-                  f"        x, clamped = {b.raw_lo} if x < {b.raw_lo} else {b.raw_hi}, True",
-                  f"        clamped_by[{b.name!r}] = clamped_by.get({b.name!r}, 0) + 1",
-                  f"    {'be' if b.field.big_endian else 'le'} |= (floor(x + 0.5) & {b.field.mask}) << {b.field.shift}"]
+                  f"        x, clamped = {lo} if x < {lo} else {hi}, True",
+                  f"        clamped_by[{name!r}] = clamped_by.get({name!r}, 0) + 1",
+                  f"    {'be' if big else 'le'} |= (floor(x + 0.5) & {mask}) << {shift}"]
     lines.append("    return le, be, clamped")
     return _function("\n".join(lines) + "\n", "pack")
 
 
-@functools.lru_cache(maxsize=256)
 def _function(source: str, name: str) -> Callable:
-    """The function ``name`` that ``source`` defines, compiled once per process: each run's codec
-    of a matrix makes the same ones."""
+    """The function ``name`` that ``source`` defines."""
     scope = {"floor": math.floor}
     exec(compile(source, "<codec>", "exec"), scope)
     return scope[name]
