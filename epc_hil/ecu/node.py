@@ -68,7 +68,10 @@ class EcuNode:
             message, carried = self._carried[box]
             sensed = self._sensed.get(box)
             if sensed is None or sensed[0] is not values:
-                sensed = self._sensed[box] = values, {name: values[k] for k, name in carried}
+                named = {}
+                for k, name in carried:  # a loop: a comprehension costs a function call more
+                    named[name] = values[k]
+                sensed = self._sensed[box] = values, named
             self.ecu.sensors(t, sensed[1], message)
             return
         # Each frame ends in exactly one outcome, the receiver's last.
