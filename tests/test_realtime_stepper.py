@@ -141,3 +141,35 @@ def test_subnormal_states_are_flushed_to_zero():
     s.x = x
     s.advance(OFF, D_NOMINAL.copy(), 1e-3)
     assert s.x[1] == 0.0 and s.x[4] == 0.0
+
+
+def test_inputs_of_any_form_give_the_same_periods_and_arrays_changed_in_place_are_read_anew():
+    # The same inputs as float64 vectors (kept, through the compiled entry points), as lists,
+    # as strided views and as integers (both through numba's dispatch); the kept arrays are
+    # written in place between periods, as the loop's d and a scenario's faults write it.
+    duties = [[1, 0, 1, 0]] * 30 + [[0, 1, 1, 0]] * 30 + [[0, 0, 0, 1]] * 30
+    supply = [D_NOMINAL[U_SUP]] * 40 + [0.6 * D_NOMINAL[U_SUP]] * 50
+    results = []
+    for form in ("kept", "list", "strided", "int"):
+        s = stepper()
+        u_kept, d_kept = np.zeros(4), D_NOMINAL.copy()
+        trace = []
+        for duty, u_sup in zip(duties, supply):
+            d = D_NOMINAL.copy()
+            d[U_SUP] = u_sup
+            if form == "kept":
+                u_kept[:], d_kept[:] = duty, d
+                u, d = u_kept, d_kept
+            elif form == "list":
+                u, d = list(map(float, duty)), d.tolist()
+            elif form == "strided":
+                u, d = np.repeat(np.asarray(duty, float), 2)[::2], np.repeat(d, 2)[::2]
+            else:
+                u = np.asarray(duty)
+            signals = s.signals(u, d).copy()
+            s.advance(u, d, 1e-3)
+            trace.append(np.concatenate([signals, s.x]))
+        results.append(np.array(trace))
+    for other in results[1:]:
+        assert np.array_equal(other, results[0])
+

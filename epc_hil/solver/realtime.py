@@ -23,6 +23,7 @@ Subnormal floats are flushed to zero after every period: they slow arithmetic se
 
 import math
 
+import numba
 import numpy as np
 
 from epc_hil.errors import ConfigError
@@ -73,7 +74,8 @@ REST = (1e-10, 1e-10, 1e-13)
 V_PINNED = 1e-2
 TINY = np.finfo(np.float64).tiny  # below it, subnormal
 BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes are >= -1)
-_NDARRAY = np.ndarray  # what the kernels take; the test of it runs twice a period
+_NDARRAY = np.ndarray
+_FLOAT64 = np.dtype(np.float64)
 
 
 @kernel
@@ -407,6 +409,8 @@ class RealTimeStepper(Stepper):
         self._work[LOAD:LOAD + n_load] = params.load_x
         self._work[LOAD + n_load:] = params.load_F
         self._dt = None
+        self._u = self._d = None  # the inputs of the last call, while the entry points take them
+        self._signals_kernel, self._advance_kernel = _signals, _advance
         self.reset(x0, t0)
 
     @property
@@ -441,23 +445,47 @@ class RealTimeStepper(Stepper):
         return n_gas, 2 * n_half * n_gas
 
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
-        if u.__class__ is not _NDARRAY or d.__class__ is not _NDARRAY:  # a list, say
-            u, d = _arrays(u, d)
+        if u is not self._u or d is not self._d:
+            u, d = self._inputs(u, d)
         out = np.empty(state.N_SIGNALS)
-        _signals(self._work, u, d, out)
+        self._signals_kernel(self._work, u, d, out)
         return out
 
     def advance(self, u: np.ndarray, d: np.ndarray, dt: float) -> None:
         if dt != self._dt:
             self._set_period(dt)
-        if u.__class__ is not _NDARRAY or d.__class__ is not _NDARRAY:  # a list, say
-            u, d = _arrays(u, d)
-        code = _advance(self._work, u, d)
+        if u is not self._u or d is not self._d:
+            u, d = self._inputs(u, d)
+        code = self._advance_kernel(self._work, u, d)
         if code == BAD_INPUT:
             check_inputs(u, d, f"advance at t = {self.t:.6f} s")
         self.t += dt
         if code != model.DOMAIN_OK:
             model.check_domain(self._x, self.t, self._p)
+
+    def _inputs(self, u, d) -> tuple[np.ndarray, np.ndarray]:
+        """u and d as the kernels take them, and the compiled code that takes them.
+
+        Two float64 vectors that own their memory go to the kernels' compiled entry points and
+        are kept: while the same two arrays come back (the loop's d every period, its u until
+        a command brings other duties), the calls skip numba's dispatch, which types every
+        argument anew on every call at about the cost of the signals kernel itself. (An array
+        keeps its type unless its dtype or shape is reassigned in place, which nothing here
+        does.) A view is not kept, as that would keep the array it views alive (a table of
+        commands, one row per call). Anything else goes through the dispatch: a list as a
+        float64 array (compiled without reference counting, the kernels cannot take Python
+        lists), an array of another type or layout, or a view, as it is."""
+        if u.__class__ is not _NDARRAY or d.__class__ is not _NDARRAY:  # a list, say
+            self._u = self._d = None  # not kept: a list may change in place
+            self._signals_kernel, self._advance_kernel = _signals, _advance
+            return np.asarray(u, dtype=float), np.asarray(d, dtype=float)
+        if _vector(u) and _vector(d):
+            self._u, self._d = u, d
+            self._signals_kernel, self._advance_kernel = _entry_points()
+        else:
+            self._u = self._d = None
+            self._signals_kernel, self._advance_kernel = _signals, _advance
+        return u, d
 
     def _set_period(self, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
@@ -467,7 +495,18 @@ class RealTimeStepper(Stepper):
         self._dt = dt
 
 
-def _arrays(u, d) -> tuple[np.ndarray, np.ndarray]:
-    """u and d as float64 arrays: the kernels, compiled without reference counting, cannot take
-    Python lists (numba's reflected lists need it)."""
-    return np.asarray(u, dtype=float), np.asarray(d, dtype=float)
+def _vector(a: np.ndarray) -> bool:
+    return a.base is None and a.dtype == _FLOAT64 and a.ndim == 1 and a.flags.c_contiguous and a.flags.aligned
+
+
+_ENTRY_POINTS: tuple = ()
+
+
+def _entry_points() -> tuple:
+    """The compiled entry points of ``_signals`` and ``_advance`` for float64 vectors (the work
+    vector, u, d, and the signals' out), loaded on first use (from numba's cache)."""
+    global _ENTRY_POINTS
+    if not _ENTRY_POINTS:
+        vector = numba.types.float64[::1]
+        _ENTRY_POINTS = (_signals.compile((vector,) * 4), _advance.compile((vector,) * 3))
+    return _ENTRY_POINTS
