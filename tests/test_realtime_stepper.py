@@ -173,3 +173,13 @@ def test_inputs_of_any_form_give_the_same_periods_and_arrays_changed_in_place_ar
     for other in results[1:]:
         assert np.array_equal(other, results[0])
 
+
+def test_each_signal_vector_is_one_of_its_own():
+    s = stepper()
+    u, d = np.array([1.0, 0.0, 0.0, 0.0]), D_NOMINAL.copy()
+    kept = []
+    for _ in range(600):  # over more than one block of rows
+        kept.append((s.signals(u, d), s.signals(u, d).copy()))
+        s.advance(u, d, 1e-3)
+    assert all(np.array_equal(signals, copy) for signals, copy in kept)
+    assert len({id(signals) for signals, _ in kept}) == len(kept)

@@ -73,6 +73,9 @@ REST = (1e-10, 1e-10, 1e-13)
 # an impact is over within about 0.1 ms (critically damped), well inside one period.
 V_PINNED = 1e-2
 TINY = np.finfo(np.float64).tiny  # below it, subnormal
+# Signal vectors are rows of a block allocated at once: each is a vector of its own, as a
+# fresh np.empty, at about half its cost (making a numpy array costs as much as a kernel call).
+SIGNAL_ROWS = 256
 BAD_INPUT = -2  # the kernel's answer to inputs outside their sense (model codes are >= -1)
 _NDARRAY = np.ndarray
 _FLOAT64 = np.dtype(np.float64)
@@ -411,6 +414,7 @@ class RealTimeStepper(Stepper):
         self._dt = None
         self._u = self._d = None  # the inputs of the last call, while the entry points take them
         self._signals_kernel, self._advance_kernel = _signals, _advance
+        self._rows = iter(())  # the rows of a block of signal vectors, each handed out once
         self.reset(x0, t0)
 
     @property
@@ -447,7 +451,10 @@ class RealTimeStepper(Stepper):
     def signals(self, u: np.ndarray, d: np.ndarray) -> np.ndarray:
         if u is not self._u or d is not self._d:
             u, d = self._inputs(u, d)
-        out = np.empty(state.N_SIGNALS)
+        out = next(self._rows, None)
+        if out is None:
+            self._rows = iter(np.empty((SIGNAL_ROWS, state.N_SIGNALS)))
+            out = next(self._rows)
         self._signals_kernel(self._work, u, d, out)
         return out
 
