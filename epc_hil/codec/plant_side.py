@@ -40,6 +40,9 @@ class PlantCodec(Node):
         own = m.addresses.get(self.sender)
         self.receiver = Receiver(m, m.inputs + m.control, own)
         self.transmitter = Transmitter(m, m.signals + m.status, seed)
+        # ``message_of(frame)``: the name of the message a frame of this side's was sent as ("" if
+        # none). The transmitter's own, bound once: bus faults and the loop name every frame.
+        self.message_of = self.transmitter.message_of
         # Per received message, worked out once: which of its values are duties, as (value's
         # position, index of the duties) pairs (None if it carries none), the other command
         # messages, and where its control request and event id lie among its values (or -1).
@@ -79,10 +82,6 @@ class PlantCodec(Node):
     @property
     def sent_messages(self) -> frozenset[str]:
         return frozenset(self.transmitter.outboxes)
-
-    def message_of(self, frame: can.Message) -> str:
-        """The name of the message a frame of this side's was sent as ("" if none)."""
-        return self.transmitter.message_of(frame)
 
     def apply_tx(self, settings: dict[str, dict]) -> None:
         """Set every message's bus-fault hooks: defaults, then the entries of ``settings``."""
