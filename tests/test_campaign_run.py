@@ -133,6 +133,28 @@ def test_a_pool_worker_keeps_what_it_inherited_out_of_the_collectors_view():
         assert pool.submit(gc.get_freeze_count).result() > 10_000
 
 
+def test_the_warm_up_leaves_a_runs_codecs_nothing_to_compile(monkeypatch):
+    """Each message's packing and unpacking is compiled once per process: done in the parent
+    before the fork, not by every worker in its first run."""
+    from epc_hil.codec import frames
+    from epc_hil.codec.ecu_side import EcuCodec
+    from epc_hil.codec.plant_side import PlantCodec
+
+    frames._packer.cache_clear()
+    frames._unpacker.cache_clear()
+    execute.warm()
+    compiled = []
+    monkeypatch.setattr(frames, "_function", lambda source, name: compiled.append(name))
+    try:
+        PlantCodec(execute.setup().matrix)
+        EcuCodec(execute.setup().matrix)
+    finally:  # nothing the stand-in made may stay in the caches
+        monkeypatch.undo()
+        frames._packer.cache_clear()
+        frames._unpacker.cache_clear()
+    assert compiled == []
+
+
 @pytest.fixture(scope="module")
 def local_cluster():
     """A real LocalCluster of two worker processes, shared by the Dask tests (it takes seconds to

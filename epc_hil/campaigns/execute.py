@@ -123,17 +123,22 @@ def lost(spec: RunSpec, why: str) -> RunResult:
 def warm() -> None:
     """Compile (or load from numba's cache) the plant's and the reference ECU's code once,
     before fanning out, so that the workers load the cache instead of each compiling it; and
-    import what a run imports on first use, so that forked workers start with it."""
+    import and build what a run imports and builds on first use, so that forked workers start
+    with it (the codecs' packing functions are compiled once per process: 5 ms)."""
     import epc_hil.ecu.node  # noqa: F401 (the reference ECU of closed-loop runs)
     import epc_hil.emulator  # noqa: F401
+    from epc_hil.codec.ecu_side import EcuCodec
+    from epc_hil.codec.plant_side import PlantCodec
     from epc_hil.ecu.characteristic import Characteristic
     from epc_hil.ecu.control import PositionController
 
-    params = setup().params
-    PositionController(clutch=Characteristic.of(params))  # their compiled code loads as they are built
-    stepper = make_stepper("realtime", params, initial_state("engaged"))
+    base = setup()
+    PositionController(clutch=Characteristic.of(base.params))  # their compiled code loads as they are built
+    stepper = make_stepper("realtime", base.params, initial_state("engaged"))
     stepper.advance(np.zeros(N_INPUTS), D_NOMINAL.copy(), 1e-3)
     stepper.signals(np.zeros(N_INPUTS), D_NOMINAL.copy())
+    PlantCodec(base.matrix)
+    EcuCodec(base.matrix)
 
 
 def _start_worker() -> None:
