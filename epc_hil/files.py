@@ -232,6 +232,19 @@ def write_file(path, data: str | bytes, option: str = "") -> None:
     out.commit()
 
 
+def pyplot(option: str = "--plot"):
+    """matplotlib's pyplot, drawing to files only (no display needed); a ``ConfigError`` naming
+    ``option`` where matplotlib, an optional extra, is not installed."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise ConfigError(f"{option} needs matplotlib (pip install 'epc-hil[plot]')") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def save_figure(fig, path, option: str = "--plot", dpi: int = 110) -> None:
     """Save a matplotlib figure through an ``Output`` (the suffix picks the format) and close it."""
     import matplotlib.pyplot as plt

@@ -7,15 +7,12 @@ from epc_hil.campaigns.execute import RunResult
 from epc_hil.campaigns.format import Campaign
 from epc_hil.campaigns.report import tally
 from epc_hil.errors import ConfigError
-from epc_hil.files import save_figure
+from epc_hil.files import pyplot, save_figure
 
 
 def check_axes(campaign: Campaign, text: str | None) -> tuple[str, str | None]:
     """The map's two keys (the second None when one key varies), checked before anything runs."""
-    try:
-        import matplotlib  # noqa: F401
-    except ImportError:
-        raise ConfigError("--plot needs matplotlib: pip install 'epc-hil[plot]'") from None
+    pyplot()
     keys = [v.key for v in campaign.variables]
     axes = text.split(",") if text else keys[:2]
     if not axes:
@@ -31,11 +28,7 @@ def _critical(t) -> str:
 
 
 def plot(campaign: Campaign, results: list[RunResult], axes: tuple[str, str | None], path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     tallies = [t for t in tally(results).values() if t.expectations]
     x_key, y_key = axes
     fig, grid = plt.subplots(len(tallies) or 1, 2, figsize=(12, 3.6 * max(1, len(tallies))), squeeze=False)

@@ -148,8 +148,11 @@ def _demo(args) -> int:
         print("emulator during the shifts:\n  " + format_summary(shift_summary).replace("\n", "\n  "))
         if (dropped := views.summary()) is not None:
             print(dropped)
-        plot = recording.plot(args.plot, f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}")
-        print(f"plot: {plot}")
+        title = f"epc-hil demo: {args.shifts} gear shifts, then {scenario.name}"
+        try:
+            print(f"plot: {recording.plot(args.plot, title)}")
+        except ConfigError as exc:  # matplotlib is an optional extra: the demo ran all the same
+            print(f"no plot: {exc}")
         all_done = len(shifting.shifts) == args.shifts and all(s.done for s in shifting.shifts)
         if views.dashboard is not None:
             _serve_until_interrupted(views.dashboard)

@@ -19,7 +19,7 @@ from epc_hil.cli._options import add_plant_arguments, plant_params, rate
 from epc_hil.cli.run import _stopped_by_signals
 from epc_hil.cli.validate import ERROR_HEAD, error_columns
 from epc_hil.errors import ConfigError
-from epc_hil.files import check_outputs, save_figure, write_file
+from epc_hil.files import check_outputs, pyplot, save_figure, write_file
 from epc_hil.plant.state import OUTPUT_NAMES, VALVES
 from epc_hil.runtime.replay import Player, compare, open_log
 from epc_hil.runtime.summary import format_summary
@@ -173,13 +173,7 @@ def _jsonable(result: dict) -> dict:
 
 
 def _plot(player: Player, path: Path, title: str) -> None:
-    try:
-        import matplotlib
-    except ImportError:
-        raise ConfigError("--plot needs matplotlib (pip install 'epc-hil[plot]')") from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     panels = (("p_ch", "p_ch [bar]", 1e-5), ("x_pst", "x_pst [mm]", 1e3), ("i_{v}", "i [A]", 1.0))
     fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True, constrained_layout=True)
     for ax, (column, label, scale) in zip(axes, panels):

@@ -9,7 +9,7 @@ import argparse
 from epc_hil.cli import _options
 from epc_hil.cli._options import add_plant_arguments, plant_params, seconds
 from epc_hil.errors import ConfigError
-from epc_hil.files import check_outputs, save_figure
+from epc_hil.files import check_outputs, pyplot, save_figure
 from epc_hil.plant.cases import CASES, INITIAL_STATES
 from epc_hil.solver import make_stepper
 
@@ -52,7 +52,7 @@ def _run(args) -> int:
             if getattr(args, option):
                 raise ConfigError(f"--{option} writes a scenario's verdicts: give --scenario FILE")
     if args.plot:
-        _matplotlib()
+        pyplot()  # before the run: a missing extra is said at once
     params = plant_params(args)
     inputs = {"--params": args.params, "--load-curve": args.load_curve, "--profile": args.profile,
               "--scenario": args.scenario}
@@ -127,19 +127,8 @@ def _summary(name, trace, delays) -> str:
             f"final x_pst {x_end * 1e3:.2f} mm at {trace.t[-1]:.3f} s")
 
 
-def _matplotlib():
-    try:
-        import matplotlib
-    except ImportError:
-        raise ConfigError("--plot needs matplotlib (pip install 'epc-hil[plot]')") from None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _plot(results, path) -> None:
-    plt = _matplotlib()
+    plt = pyplot()
 
     from epc_hil.plant.state import VALVES
 

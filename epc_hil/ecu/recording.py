@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
+from epc_hil.files import pyplot
 from epc_hil.plant.state import INPUT_NAMES, VALVES
 
 CURRENTS = tuple(f"i_{v}" for v in VALVES)
@@ -39,12 +40,8 @@ class EcuRecording:
 
     def plot(self, path: str | Path, title: str = "") -> Path:
         """Sensed pressure and position, set-point, duties and currents over time, phases marked;
-        a PNG at ``path``."""
-        import matplotlib
-
-        matplotlib.use("Agg")  # files only: no display needed
-        import matplotlib.pyplot as plt
-
+        a PNG at ``path`` (a ``ConfigError`` without matplotlib, the plot extra)."""
+        plt = pyplot()
         t = self.column("t")
         fig, axes = plt.subplots(4, 1, sharex=True, figsize=(11, 9), constrained_layout=True)
         axes[0].plot(t, self.column("p_ch") / 1e5, color="tab:blue")
